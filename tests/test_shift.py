@@ -205,3 +205,57 @@ def test_shift_positions_tool_errors():
         ShiftPositions(app, "fluid", shift_kind="wild")
     with pytest.raises(ValueError, match="no particle array 'water'"):
         ShiftPositions(app, "water")
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("kind,correct", [("simple", True), ("fickian", False)])
+def test_shift_positions_tool_on_ranks_equals_serial(kind, correct):
+    """Under MPI the tool brings the halos up to date around the shift and
+    takes the fastest particle over all ranks: the result equals the serial
+    tool's by gid."""
+    from psph.parallel.communicator import get_communicator
+    from psph.parallel.manager import ParallelManager
+    from psph.parallel.periodic import PeriodicBox
+    from psph.parallel.testing import assert_all_ranks, gather_particles
+
+    comm = get_communicator()
+    dt = 2e-3
+    serial = lattice(0.3, seed=6)
+    serial.u[:] *= np.where(serial.x > 0.5, 3.0, 1.0)  # the fastest on one side only
+    pa = lattice(0.3, seed=6)
+    pa.u[:] = serial.u
+    if comm.rank != 0:
+        pa.remove_particles(np.arange(pa.get_number_of_particles()))
+    app = tool_app(serial, dt)
+    tool = ShiftPositions(app, "fluid", freq=1, shift_kind=kind, correct_velocity=correct,
+                          parameter=0.05 if kind == "simple" else 3.0)
+    tool.post_step(app.solver)
+
+    kernel = QuinticSpline(dim=2)
+    box = PeriodicBox(xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0, periodic_in_x=True,
+                      periodic_in_y=True)
+    pm = ParallelManager([pa], dim=2, radius_scale=kernel.radius_scale, comm=comm,
+                         domain=box, halo_props={"fluid": ["m", "rho"]})
+    pm.distribute()
+    nnps = LinkedListNNPS(2, [pa], radius_scale=kernel.radius_scale)
+    solver = SimpleNamespace(comm=comm, parallel_manager=pm, particles=[pa], kernel=kernel,
+                             dim=2, nnps=nnps, t=0.0, dt=dt)
+    par_tool = ShiftPositions(SimpleNamespace(solver=solver), "fluid", freq=1, shift_kind=kind,
+                              correct_velocity=correct,
+                              parameter=0.05 if kind == "simple" else 3.0)
+    par_tool.post_step(solver)
+    out = gather_particles(pm, props=["x", "y", "u", "v"])
+    problems = []
+    if comm.size > 1 and pa.get_number_of_particles() == pa.num_real_particles:
+        problems.append("no halo copies: the test would not exercise them")
+    if out is not None:
+        f = out["fluid"]
+        n = serial.num_real_particles
+        order = np.argsort(serial.gid[:n])
+        for prop in ("x", "y", "u", "v"):
+            want = serial.properties[prop][:n][order]
+            got = f.properties[prop]
+            if got.shape != want.shape or not np.allclose(got, want, rtol=1e-12, atol=1e-14):
+                problems.append(f"{prop} differs from serial by "
+                                f"{np.max(np.abs(got - want)) if got.shape == want.shape else 'count'}")
+    assert_all_ranks(comm, problems, "ShiftPositions on ranks")

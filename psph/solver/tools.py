@@ -41,9 +41,11 @@ class ShiftPositions(Tool):
     the step at the tool's creation). The array gets the constant ``vmax``
     and the properties ``dpos`` (and ``gradv``) it needs.
 
-    Serial runs only (with or without periodic ghosts): under MPI the
-    shifted positions would need their own halo exchange, which psph's
-    tools do not have yet; it says so at creation.
+    Serial and MPI runs alike: under MPI the halo copies are brought up to
+    date before the shift and again before the velocity correction (the
+    particles that moved may change rank), :math:`v_{max}` is the maximum
+    over all ranks, and the result equals the serial one by gid to
+    round-off.
 
     Parameters
     ----------
@@ -70,9 +72,6 @@ class ShiftPositions(Tool):
             raise ValueError(f"ShiftPositions: shift_kind must be one of {self.KINDS}, got "
                              f"{shift_kind!r}")
         solver = app.solver
-        if solver.comm.size > 1:
-            raise NotImplementedError("ShiftPositions runs in serial runs only in psph (the "
-                                      "shifted positions need a halo exchange of their own)")
         arrays = {pa.name: pa for pa in solver.particles}
         if array_name not in arrays:
             raise ValueError(f"ShiftPositions: no particle array {array_name!r} (arrays: "
@@ -85,6 +84,16 @@ class ShiftPositions(Tool):
         self.parameter = parameter
         self.count = 1
         self._eval: Any = None
+
+    def _updater(self) -> Any:
+        """What brings the copies (MPI halos or periodic ghosts) up to date
+        after positions changed: the parallel manager's update, or the
+        periodic domain's; None when there are no copies."""
+        pm = getattr(self.solver, "parallel_manager", None)
+        if pm is not None:
+            return pm.update
+        nnps = self.solver.nnps
+        return nnps.update_domain if getattr(nnps, "domain", None) is not None else None
 
     def _evaluator(self) -> Any:
         from ..sph.acceleration_eval import AccelerationEval
@@ -102,19 +111,45 @@ class ShiftPositions(Tool):
             else:
                 shift = FickianShift(name, [name], fickian_const=self.parameter or 4)
             groups = [Group([shift])]
+            updater = self._updater()
             if self.correct_velocity:
                 if "gradv" not in arr.properties:
                     arr.add_property("gradv", stride=9)
-                # at the shifted positions: the neighbour search is rebuilt
-                groups.append(Group([CorrectVelocities(name, [name])], update_nnps=True))
+                # At the shifted positions: the copies follow the particles
+                # (which may change rank under MPI), then the neighbour
+                # search is rebuilt.
+                groups.append(Group([CorrectVelocities(name, [name])], pre=updater,
+                                    update_nnps=True))
             solver = self.solver
             ae = AccelerationEval(solver.particles, groups, solver.kernel, dim=solver.dim)
             ae.set_nnps(solver.nnps)
-            domain = getattr(solver.nnps, "domain", None)
-            if domain is not None:
-                ae.set_halo(domain)
+            pm = getattr(solver, "parallel_manager", None)
+            if pm is not None:
+                ae.set_halo(pm)
+                self._widen_halo(pm, ae.plan.copy_properties)
+            elif getattr(solver.nnps, "domain", None) is not None:
+                ae.set_halo(solver.nnps.domain)
             self._eval = ae
         return self._eval
+
+    @staticmethod
+    def _widen_halo(pm: Any, needed: dict[str, Any]) -> None:
+        """Let the halo copies carry what the shift reads of them too, when the
+        solver's own equations do not read it."""
+        current = {k: list(v) for k, v in pm.halo.halo_props.items()}
+        if not current:
+            return  # every property already goes
+        changed = False
+        for name, props in needed.items():
+            if name not in current:
+                continue  # this array's copies get every property
+            have = current[name]
+            for prop in props:
+                if prop not in have:
+                    have.append(prop)
+                    changed = True
+        if changed:
+            pm.set_halo_props(current)
 
     def post_step(self, solver: Any) -> None:
         if self.freq > 0 and self.count % self.freq == 0:
@@ -122,12 +157,16 @@ class ShiftPositions(Tool):
             arr = self.array
             n = arr.num_real_particles
             speed = np.sqrt(arr.u[:n] ** 2 + arr.v[:n] ** 2 + arr.w[:n] ** 2)
-            arr.constants["vmax"][0] = float(speed.max()) if n else 0.0
-            nnps = solver.nnps
-            if getattr(nnps, "domain", None) is not None:
-                nnps.update_domain()
+            vmax = float(speed.max()) if n else 0.0
+            comm = getattr(solver, "comm", None)
+            if comm is not None and comm.size > 1:
+                vmax = float(comm.allreduce(vmax, "max"))
+            arr.constants["vmax"][0] = vmax
+            updater = self._updater()
+            if updater is not None:
+                updater()  # the copies at the step's end positions
             ae.compute(solver.t, solver.dt)
             # The copies and cells follow the shifted particles.
-            if getattr(nnps, "domain", None) is not None:
-                nnps.update_domain()
+            if updater is not None:
+                updater()
         self.count += 1
