@@ -255,7 +255,8 @@ def test_shift_positions_tool_on_ranks_equals_serial(kind, correct):
         for prop in ("x", "y", "u", "v"):
             want = serial.properties[prop][:n][order]
             got = f.properties[prop]
-            if got.shape != want.shape or not np.allclose(got, want, rtol=1e-12, atol=1e-14):
-                problems.append(f"{prop} differs from serial by "
-                                f"{np.max(np.abs(got - want)) if got.shape == want.shape else 'count'}")
+            if got.shape != want.shape:
+                problems.append(f"{prop}: {got.shape} particles, serial {want.shape}")
+            elif not np.allclose(got, want, rtol=1e-12, atol=1e-14):
+                problems.append(f"{prop} differs from serial by {np.max(np.abs(got - want))}")
     assert_all_ranks(comm, problems, "ShiftPositions on ranks")
