@@ -338,6 +338,31 @@ def adami_wcsph_equations(c0: float, alpha: float, delta: float,
     return groups
 
 
+def add_wall_options(group, wall: str = "adami", slip: str = "no", clamp: bool = True,
+                     wall_diffusion: bool = False, slip_help: str | None = None) -> None:
+    """The wall options the dam-break scenes share, with each scene's defaults:
+    ``--wall adami|dynamic``, ``--slip free|no`` (the Adami walls' ghost
+    velocities), ``--clamp/--no-clamp`` (Adami walls never pull) and, with
+    ``wall_diffusion``, ``--no-wall-diffusion`` (the walls left out of the
+    density diffusion, to show the leak that causes). ``slip_help``
+    replaces the help of ``--slip``."""
+    group.add_argument("--wall", choices=WALLS, default=wall,
+                       help="wall boundary: the generalised wall of Adami, Hu & Adams (2012) "
+                            "or dynamic boundary particles (Crespo et al. 2007)")
+    group.add_argument("--slip", choices=("free", "no"), default=slip,
+                       help=slip_help or "Adami walls: free-slip or no-slip ghost velocities "
+                                         "for the artificial viscosity against the walls")
+    group.add_argument("--clamp", action=argparse.BooleanOptionalAction, default=clamp,
+                       help="Adami walls: walls never pull (negative wall pressure set to "
+                            "zero, as the Hughes-Graham correction for dynamic walls; "
+                            f"{'on' if clamp else 'off'} by default)")
+    if wall_diffusion:
+        group.add_argument("--no-wall-diffusion", dest="wall_diffusion",
+                           action="store_false",
+                           help="Adami walls: leave the walls out of the density diffusion "
+                                "(fluid particles then creep through the bed)")
+
+
 class DamBreak2D(Scene):
     """2D dam break (Koshizuka & Oka 1996) with weakly compressible SPH."""
 
@@ -349,20 +374,7 @@ class DamBreak2D(Scene):
                            help="artificial viscosity coefficient")
         group.add_argument("--delta", type=float, default=0.1,
                            help="delta-SPH density diffusion coefficient (0 disables)")
-        group.add_argument("--wall", choices=WALLS, default="adami",
-                           help="wall boundary: the generalised wall of Adami, Hu & Adams "
-                                "(2012) or dynamic boundary particles (Crespo et al. 2007)")
-        group.add_argument("--slip", choices=("free", "no"), default="no",
-                           help="Adami walls: free-slip or no-slip ghost velocities for the "
-                                "artificial viscosity against the walls")
-        group.add_argument("--clamp", action=argparse.BooleanOptionalAction, default=True,
-                           help="Adami walls: walls never pull (negative wall pressure set "
-                                "to zero, as the Hughes-Graham correction for dynamic walls;"
-                                " on by default)")
-        group.add_argument("--no-wall-diffusion", dest="wall_diffusion",
-                           action="store_false",
-                           help="Adami walls: leave the walls out of the density diffusion "
-                                "(fluid particles then creep through the bed)")
+        add_wall_options(group, wall="adami", slip="no", clamp=True, wall_diffusion=True)
         group.add_argument("--no-hg-correction", dest="hg_correction", action="store_false",
                            help="dynamic walls: let wall particles have negative pressure "
                                 "(they then hold a film of fluid on the walls)")

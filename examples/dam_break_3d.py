@@ -84,7 +84,6 @@ Run: ``mpiexec -n 2 python examples/dam_break_3d.py`` (or serially).
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
@@ -108,8 +107,8 @@ from psph.sph.wc.transport_velocity import SetWallVelocity, SolidWallArtificialV
 # The walls' properties and the column's density are those of dam_break.py.
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from dam_break import (  # noqa: E402
-    WALLS,
     adami_wcsph_equations,
+    add_wall_options,
     add_wcsph_properties,
     hydrostatic_density,
     wall_steppers,
@@ -303,16 +302,10 @@ class DamBreak3D(Scene):
                                 "box)")
         group.add_argument("--tensile-correction", action="store_true",
                            help="add Monaghan's (2000) tensile correction (dynamic walls)")
-        group.add_argument("--wall", choices=WALLS, default="dynamic",
-                           help="walls and box: the generalised walls of Adami, Hu & Adams "
-                                "(2012) or dynamic boundary particles (Crespo et al. 2007)")
-        group.add_argument("--slip", choices=("free", "no"), default="free",
-                           help="Adami walls with --wall-alpha > 0: free-slip (the "
-                                "viscosity damps only the motion towards a wall) or no-slip "
-                                "ghost velocities (a wall friction)")
-        group.add_argument("--clamp", action=argparse.BooleanOptionalAction, default=True,
-                           help="Adami walls: walls never pull (negative wall pressure set "
-                                "to zero; on by default)")
+        add_wall_options(group, wall="dynamic", slip="free", clamp=True,
+                         slip_help="Adami walls with --wall-alpha > 0: free-slip (the "
+                                   "viscosity damps only the motion towards a wall) or "
+                                   "no-slip ghost velocities (a wall friction)")
 
     def consume_user_options(self):
         o = self.options

@@ -90,9 +90,9 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from dam_break import (  # noqa: E402
     GAMMA,
     RHO0,
-    WALLS,
     G,
     adami_wcsph_equations,
+    add_wall_options,
     add_wcsph_properties,
     dynamic_wcsph_equations,
     hydrostatic_density,
@@ -270,13 +270,7 @@ class DamBreakLobovsky(Scene):
                            help="artificial viscosity coefficient")
         group.add_argument("--delta", type=float, default=0.1,
                            help="delta-SPH density diffusion coefficient (0 disables)")
-        group.add_argument("--wall", choices=WALLS, default="adami",
-                           help="wall boundary (Adami et al. 2012 or dynamic particles)")
-        group.add_argument("--slip", choices=("free", "no"), default="free",
-                           help="Adami walls: ghost velocities for the viscosity")
-        group.add_argument("--clamp", action="store_true",
-                           help="Adami walls: walls never pull (negative wall pressure "
-                                "set to zero)")
+        add_wall_options(group, wall="adami", slip="free", clamp=False)
         group.add_argument("--shift", action="store_true",
                            help="Adami walls: Fickian particle shifting (Lind et al. 2012)")
         group.add_argument("--sensor-diameter", type=float, default=SENSOR_DIAMETER,

@@ -58,3 +58,24 @@ def test_print_source_plans_without_compiling(tmp_path, monkeypatch):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "cdef class Runner" in proc.stdout and "prange(" in proc.stdout
     assert not any(cache.rglob("*")), sorted(cache.rglob("*"))
+
+
+def test_the_scenes_share_their_wall_options_with_their_own_defaults():
+    """``add_wall_options`` gives the three dam breaks ``--wall``,
+    ``--slip`` and ``--clamp/--no-clamp``, each with the scene's defaults."""
+    from example_helpers import load_example
+
+    def options(module, cls, *args):
+        app = getattr(load_example(module), cls)(fname="x")
+        app._parse(list(args))
+        o = app.options
+        return o.wall, o.slip, o.clamp, getattr(o, "wall_diffusion", None)
+
+    assert options("dam_break", "DamBreak2D") == ("adami", "no", True, True)
+    assert options("dam_break", "DamBreak2D", "--no-clamp", "--no-wall-diffusion") == \
+        ("adami", "no", False, False)
+    assert options("dam_break_lobovsky", "DamBreakLobovsky") == ("adami", "free", False, None)
+    assert options("dam_break_lobovsky", "DamBreakLobovsky", "--clamp")[2] is True
+    assert options("dam_break_3d", "DamBreak3D") == ("dynamic", "free", True, None)
+    assert options("dam_break_3d", "DamBreak3D", "--wall", "adami", "--slip", "no")[:2] == \
+        ("adami", "no")
