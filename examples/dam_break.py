@@ -339,13 +339,14 @@ def adami_wcsph_equations(c0: float, alpha: float, delta: float,
 
 
 def add_wall_options(group, wall: str = "adami", slip: str = "no", clamp: bool = True,
-                     wall_diffusion: bool = False, slip_help: str | None = None) -> None:
+                     wall_diffusion: bool = False, slip_help: str | None = None,
+                     clamp_help: str | None = None) -> None:
     """The wall options the dam-break scenes share, with each scene's defaults:
     ``--wall adami|dynamic``, ``--slip free|no`` (the Adami walls' ghost
     velocities), ``--clamp/--no-clamp`` (Adami walls never pull) and, with
     ``wall_diffusion``, ``--no-wall-diffusion`` (the walls left out of the
-    density diffusion, to show the leak that causes). ``slip_help``
-    replaces the help of ``--slip``."""
+    density diffusion, to show the leak that causes). ``slip_help`` and
+    ``clamp_help`` replace the help of ``--slip`` and ``--clamp``."""
     group.add_argument("--wall", choices=WALLS, default=wall,
                        help="wall boundary: the generalised wall of Adami, Hu & Adams (2012) "
                             "or dynamic boundary particles (Crespo et al. 2007)")
@@ -353,9 +354,9 @@ def add_wall_options(group, wall: str = "adami", slip: str = "no", clamp: bool =
                        help=slip_help or "Adami walls: free-slip or no-slip ghost velocities "
                                          "for the artificial viscosity against the walls")
     group.add_argument("--clamp", action=argparse.BooleanOptionalAction, default=clamp,
-                       help="Adami walls: walls never pull (negative wall pressure set to "
-                            "zero, as the Hughes-Graham correction for dynamic walls; "
-                            f"{'on' if clamp else 'off'} by default)")
+                       help=(clamp_help or "Adami walls: walls never pull (negative wall "
+                             "pressure set to zero, as the Hughes-Graham correction for "
+                             "dynamic walls") + f"; {'on' if clamp else 'off'} by default)")
     if wall_diffusion:
         group.add_argument("--no-wall-diffusion", dest="wall_diffusion",
                            action="store_false",

@@ -39,8 +39,12 @@ adaptive step. (Monaghan's tensile correction, ``--tensile-correction``,
 blew up at t = 1.2 s at the default resolution: a particle behind the box
 expanded to a hundredth of the water's density.)
 Walls and the box (``--wall``, default ``dynamic``) are dynamic boundary
-particles with the Hughes & Graham correction (walls never pull), pushing
-by pressure only: the artificial viscosity acts between fluid particles and
+particles with the Hughes & Graham correction (walls never pull: a wall's
+density never falls below rho0, also the density the time step integrates,
+:class:`~psph.sph.integrator_step.WCSPHClampedBoundaryStep`; with
+``--no-clamp`` only the pressure is clamped, the deficit left by water
+moving off a wall accumulates, and fluid particles sink into the box),
+pushing by pressure only: the artificial viscosity acts between fluid particles and
 not against them (``--wall-alpha`` defaults to 0 with them). Against dynamic
 walls it is a no-slip friction of kinematic viscosity nu = alpha h c0 / 10
 (0.043 m^2/s at the default, some 40,000 times water's) that braked the
@@ -100,6 +104,7 @@ from psph.solver.solver import Solver
 from psph.sph.basic_equations import ContinuityEquation, XSPHCorrection
 from psph.sph.equation import Group
 from psph.sph.integrator import PECIntegrator
+from psph.sph.integrator_step import WCSPHClampedBoundaryStep
 from psph.sph.wc.basic import MomentumEquation, TaitEOS, TaitEOSHGCorrection
 from psph.sph.wc.density_diffusion import DensityDiffusion
 from psph.sph.wc.transport_velocity import SetWallVelocity, SolidWallArtificialViscosity
@@ -305,7 +310,12 @@ class DamBreak3D(Scene):
         add_wall_options(group, wall="dynamic", slip="free", clamp=True,
                          slip_help="Adami walls with --wall-alpha > 0: free-slip (the "
                                    "viscosity damps only the motion towards a wall) or "
-                                   "no-slip ghost velocities (a wall friction)")
+                                   "no-slip ghost velocities (a wall friction)",
+                         clamp_help="walls never pull: Adami walls' negative pressure set "
+                                    "to zero; dynamic walls' density never below rho0, "
+                                    "also the density the time step integrates (without "
+                                    "it, only the pressure is clamped, the density deficit "
+                                    "accumulates and water sinks into the box)")
 
     def consume_user_options(self):
         o = self.options
@@ -388,7 +398,13 @@ class DamBreak3D(Scene):
 
     def create_solver(self):
         kernel = WendlandQuintic(dim=3)
-        integrator = PECIntegrator(**wall_steppers(self.options.wall))
+        steppers = wall_steppers(self.options.wall)
+        if self.options.wall == "dynamic" and self.options.clamp:
+            # The Hughes-Graham correction on the walls' integrated density:
+            # otherwise the deficit left by water moving off a wall
+            # accumulates and the wall lets the next water sink into it.
+            steppers["boundary"] = WCSPHClampedBoundaryStep(RHO0)
+        integrator = PECIntegrator(**steppers)
         dt = 0.125 * self.h / self.c0
         m = 1.0
         return Solver(dim=3, integrator=integrator, kernel=kernel, dt=dt, tf=T_END,

@@ -41,3 +41,14 @@ class FailAtTime(Equation):
     def loop(self, d_idx, d_au, t):
         if t > self.t_fail:
             d_au[d_idx] = NAN  # noqa: F821 - a C constant in the equation language
+
+
+class Drain(Equation):
+    """A density rate of ``-rate`` (a wall that water keeps moving away from)."""
+
+    def __init__(self, dest, sources=None, rate=1.0):
+        self.rate = rate
+        super().__init__(dest, sources)
+
+    def loop(self, d_idx, d_arho):
+        d_arho[d_idx] = -self.rate

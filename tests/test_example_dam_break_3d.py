@@ -124,6 +124,20 @@ def test_adami_walls_are_the_2d_dam_breaks_in_3d():
         equations("--wall", "adami", "--tensile-correction")
 
 
+def test_dynamic_walls_clamp_the_density_the_step_integrates():
+    """The default dynamic walls' density never falls below rho0 in the time
+    step either (the deficit left by water moving off the box let the next
+    water sink into it); ``--no-clamp`` gives the plain boundary step."""
+    def boundary_stepper(*args):
+        app = db3d.DamBreak3D(fname="x")
+        app._parse(["--dx", "0.08", *args])
+        return app.create_solver().integrator.steppers.get("boundary")
+
+    assert repr(boundary_stepper()) == "WCSPHClampedBoundaryStep(rho_ref=1000.0)"
+    assert repr(boundary_stepper("--no-clamp")) == "WCSPHBoundaryStep()"
+    assert boundary_stepper("--wall", "adami") is None
+
+
 def test_wall_normals_point_into_the_water():
     n = db3d.wall_normals(np.array([-0.02, 3.24, 0.8045, 0.7, 0.8045]),
                           np.array([0.5, 0.5, 0.5, 0.5, 0.3185]),

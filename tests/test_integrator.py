@@ -4,13 +4,19 @@ import math
 
 import numpy as np
 import pytest
-from equations_ode import Spring
+from equations_ode import Drain, Spring
 
 from psph.base.kernels import CubicSpline
 from psph.base.nnps import LinkedListNNPS
 from psph.base.utils import get_particle_array_wcsph
 from psph.sph.integrator import EPECIntegrator, EulerIntegrator, PECIntegrator
-from psph.sph.integrator_step import EulerStep, WCSPHStep
+from psph.sph.integrator_step import (
+    EulerStep,
+    WCSPHBoundaryStep,
+    WCSPHClampedBoundaryStep,
+    WCSPHStep,
+)
+from psph.sph.wc.basic import TaitEOSHGCorrection
 
 OMEGA = 2.0
 T_END = 1.0
@@ -83,3 +89,29 @@ def test_adaptive_time_step_formula():
     pa.remove_property("dt_cfl")
     pa.remove_property("dt_force")
     assert integ.compute_time_step(1.0, 0.3) is None
+
+
+@pytest.mark.parametrize("stepper, final", [
+    (WCSPHBoundaryStep(), 1000.0 - 4 * 0.01 * 500.0),  # the Hughes-Graham EOS alone
+    (WCSPHClampedBoundaryStep(1000.0), 1000.0),
+])
+def test_a_clamped_wall_density_never_falls_below_the_reference(stepper, final):
+    """Water moving off a dynamic wall lowers the wall's density. The
+    Hughes-Graham EOS resets only the density the evaluation sees, so the
+    plain boundary step lets the deficit accumulate; the clamped one does not."""
+    wall = get_particle_array_wcsph(name="boundary", x=[0.0], y=[0.0], h=0.1, m=1.0,
+                                    rho=1000.0)
+    kernel = CubicSpline(dim=2)
+    nnps = LinkedListNNPS(2, [wall], radius_scale=kernel.radius_scale)
+    integrator = PECIntegrator(boundary=stepper)
+    eos = TaitEOSHGCorrection("boundary", None, rho0=1000.0, c0=10.0, gamma=7.0)
+    integrator.setup([wall], [eos, Drain("boundary", rate=500.0)], kernel, 2, nnps)
+    t = 0.0
+    integrator.initial_acceleration(t, 0.01)
+    for _ in range(4):
+        integrator.step(t, 0.01)
+        t += 0.01
+    assert wall.rho[0] == pytest.approx(final)
+    assert wall.p[0] == pytest.approx(0.0)  # the EOS never lets a wall pull
+    with pytest.raises(ValueError, match="rho_ref"):
+        WCSPHClampedBoundaryStep(0.0)

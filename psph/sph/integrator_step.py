@@ -116,6 +116,46 @@ class WCSPHBoundaryStep(IntegratorStep):
         d_rho[d_idx] = d_rho0[d_idx] + dt * d_arho[d_idx]
 
 
+class WCSPHClampedBoundaryStep(WCSPHBoundaryStep):
+    r""":class:`WCSPHBoundaryStep` whose density never falls below ``rho_ref``:
+    the Hughes-Graham correction on the density the step integrates.
+
+    .. math::
+
+        \rho^{n+1/2} = \max\left(\rho^0 + \tfrac{\Delta t}{2}\dot\rho^n,\ \rho_{ref}\right),
+        \qquad
+        \rho^{n+1} = \max\left(\rho^0 + \Delta t\, \dot\rho^{n+1/2},\ \rho_{ref}\right).
+
+    :class:`~psph.sph.wc.basic.TaitEOSHGCorrection` resets only the density
+    the evaluation sees: the corrector then recomputes the wall's density
+    from the step's stored start, which was never reset, so the deficit left
+    by water moving off a wall accumulates from step to step (wall densities
+    of 370-800 kg/m^3 in the 3D dam break at dx = 0.04), and such a wall
+    pushes back only after water has compressed it through the whole deficit:
+    fluid particles then sink into it. Clamping the integrated density, as
+    DualSPHysics does for its dynamic boundaries, keeps the wall ready to push.
+
+    Parameters
+    ----------
+    rho_ref
+        The least density (the fluid's reference density), > 0.
+    """
+
+    def __init__(self, rho_ref: float) -> None:
+        if not rho_ref > 0.0:
+            raise ValueError(f"WCSPHClampedBoundaryStep: rho_ref must be > 0, got {rho_ref!r}")
+        self.rho_ref = float(rho_ref)
+
+    def stage1(self, d_idx, d_rho0, d_rho, d_arho, dt):
+        d_rho[d_idx] = max(d_rho0[d_idx] + 0.5 * dt * d_arho[d_idx], self.rho_ref)
+
+    def stage2(self, d_idx, d_rho0, d_rho, d_arho, dt):
+        d_rho[d_idx] = max(d_rho0[d_idx] + dt * d_arho[d_idx], self.rho_ref)
+
+    def __repr__(self) -> str:
+        return f"{self.__class__.__name__}(rho_ref={self.rho_ref!r})"
+
+
 class TransportVelocityStep(IntegratorStep):
     r"""Kick-drift-kick step of the transport-velocity formulation (Adami, Hu
     & Adams 2013), PySPH's two stages: ``stage1`` kicks the momentum velocity
