@@ -265,3 +265,55 @@ def test_scheme_runs_a_spinning_drop():
     # IISPH's velocity update: u = u_adv + dt a_p (no body force here).
     np.testing.assert_allclose(fluid.u[:n], fluid.uadv[:n] + 5e-4 * fluid.au[:n],
                                rtol=1e-12, atol=1e-12)
+
+
+def _periodic_vortex_run(offset):
+    """Taylor-Green vortex on a periodic unit square, every particle moved by
+    ``offset`` (wrapped): 6 IISPH steps; returns the final state, unshifted and
+    in the lattice's order."""
+    from psph.base.nnps import DomainManager
+
+    n = 16
+    dx = 1.0 / n
+    xs = (np.arange(n) + 0.5) * dx
+    x0, y0 = (a.ravel() for a in np.meshgrid(xs, xs))
+    rng = np.random.default_rng(3)
+    x0 = x0 + 0.1 * dx * rng.uniform(-1, 1, x0.size)
+    y0 = y0 + 0.1 * dx * rng.uniform(-1, 1, y0.size)
+    u = -np.cos(2 * np.pi * x0) * np.sin(2 * np.pi * y0)
+    v = np.sin(2 * np.pi * x0) * np.cos(2 * np.pi * y0)
+    fluid = get_particle_array_iisph(name="fluid", x=(x0 + offset[0]) % 1.0,
+                                     y=(y0 + offset[1]) % 1.0, h=1.3 * dx,
+                                     m=RHO0 * dx * dx, rho=RHO0, u=u, v=v)
+    fluid.gid[:] = np.arange(x0.size)
+    s = IISPHScheme(["fluid"], [], dim=2, rho0=RHO0, tolerance=1e-3, has_ghosts=True)
+    s.setup_properties([fluid])
+    s.configure_solver(dt=2e-3, tf=1.2e-2, pfreq=1000)
+    solver = s.get_solver()
+    solver.setup([fluid], s.get_equations(),
+                 domain=DomainManager(xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0,
+                                      periodic_in_x=True, periodic_in_y=True))
+    solver.set_disable_output(True)
+    solver.solve(show_progress=False)
+    k = fluid.num_real_particles
+    order = np.argsort(fluid.gid[:k])
+    out = {p: fluid.properties[p][:k][order].copy() for p in ("x", "y", "u", "v", "p")}
+    out["x"] = (out["x"] - offset[0]) % 1.0
+    out["y"] = (out["y"] - offset[1]) % 1.0
+    return out, solver.count
+
+
+def test_periodic_solve_is_translation_invariant():
+    """A periodic flow moved by a fraction of its box gives the same solution:
+    the ghost copies carry every iterate of the pressure solve (psph refreshes
+    them after each pass that writes what they are read for). PySPH 1.0b2
+    fails this check by 3.6 % in p on its taylor_green.py (see
+    docs/porting.md)."""
+    a, steps = _periodic_vortex_run((0.0, 0.0))
+    b, _ = _periodic_vortex_run((0.37, 0.185))
+    assert steps == 6 and np.abs(a["p"]).max() > 0
+    d = (a["x"] - b["x"] + 0.5) % 1.0 - 0.5
+    assert np.abs(d).max() < 1e-12
+    for prop in ("u", "v", "p"):
+        scale = np.abs(a[prop]).max()
+        assert np.abs(a[prop] - b[prop]).max() < 1e-10 * scale, prop
