@@ -90,3 +90,101 @@ def test_2d_tank_layers_are_complete_at_awkward_spacings():
     nx = round((4.0 + 0.02 + 0.015) / 0.005)
     for r in (-0.015, -0.01, -0.005, 0.0):
         assert np.count_nonzero(rows == r) == nx, r
+
+
+def test_remove_repeated_points_keeps_the_first_of_each_repeat():
+    eps = np.finfo(float).eps
+    rng = np.random.default_rng(4)
+    base = rng.uniform(-1, 1, (50, 3))
+    # Every point twice more, moved by at most eps (a triangulation's shared
+    # vertices), shuffled.
+    pts = np.vstack([base, base + eps * rng.uniform(-0.5, 0.5, base.shape), base])
+    perm = rng.permutation(len(pts))
+    pts = pts[perm]
+    x, y, z = G.remove_repeated_points(pts[:, 0], pts[:, 1], pts[:, 2], 0.1)
+    assert len(x) == 50
+    first = np.sort([np.flatnonzero(perm % 50 == k).min() for k in range(50)])
+    np.testing.assert_array_equal(x, pts[first, 0])
+    np.testing.assert_array_equal(z, pts[first, 2])
+    # Points 3 eps apart are distinct.
+    x, _, _ = G.remove_repeated_points(np.array([0.0, 3 * eps]), np.zeros(2), np.zeros(2))
+    assert len(x) == 2
+    assert len(G.remove_repeated_points([], [], [])[0]) == 0
+
+
+def _naca_surfaces(xn, t, yc, slope):
+    yt = 5 * t * (0.2969 * np.sqrt(xn) - 0.1260 * xn - 0.3516 * xn ** 2 + 0.2843 * xn ** 3
+                  - 0.1015 * xn ** 4)
+    th = np.arctan(slope)
+    return xn - yt * np.sin(th), yc + yt * np.cos(th), xn + yt * np.sin(th), yc - yt * np.cos(th)
+
+
+@pytest.mark.parametrize("airfoil", ["0012", "2412", "23012", "23112"])
+def test_naca_airfoil_is_filled_within_its_surfaces(airfoil):
+    """Every lattice point inside the section (between the surfaces of the
+    NACA definition, computed here on their own) and none outside; the area
+    matches the section's."""
+    dx, c = 0.01, 1.5
+    xn = 0.5 * (1 - np.cos(np.linspace(0, np.pi, 20001)))
+    if len(airfoil) == 4:
+        x, y = G.get_4digit_naca_airfoil(dx, airfoil, c)
+        m, p, t = int(airfoil[0]) / 100, int(airfoil[1]) / 10, int(airfoil[2:]) / 100
+        if m:
+            yc = np.where(xn < p, m / p**2 * (2 * p * xn - xn**2),
+                          m / (1 - p)**2 * (1 - 2 * p + 2 * p * xn - xn**2))
+            slope = np.where(xn < p, 2 * m / p**2 * (p - xn), 2 * m / (1 - p)**2 * (p - xn))
+        else:
+            yc = slope = 0 * xn
+    else:
+        x, y = G.get_5digit_naca_airfoil(dx, airfoil, c)
+        t = int(airfoil[3:]) / 100
+        r, k1 = 0.2025, 15.957  # the tabulated 230 line
+        if airfoil[2] == "1":
+            r, k1, q = 0.2170, 15.793, 0.00677
+            base = -q * (1 - r) ** 3 * xn - r ** 3 * xn + r ** 3
+            yc = np.where(xn < r, k1 / 6 * ((xn - r) ** 3 + base),
+                          k1 / 6 * (q * (xn - r) ** 3 + base))
+            db = -q * (1 - r) ** 3 - r ** 3
+            slope = np.where(xn < r, k1 / 6 * (3 * (xn - r) ** 2 + db),
+                             k1 / 6 * (3 * q * (xn - r) ** 2 + db))
+        else:
+            yc = np.where(xn < r, k1 / 6 * (xn**3 - 3 * r * xn**2 + r * r * (3 - r) * xn),
+                          k1 * r**3 / 6 * (1 - xn))
+            slope = np.where(xn < r, k1 / 6 * (3 * xn**2 - 6 * r * xn + r * r * (3 - r)),
+                             -k1 * r**3 / 6)
+    xu, yu, xl, yl = (c * a for a in _naca_surfaces(xn, t, yc, slope))
+    up = np.interp(x, xu[np.argsort(xu)], yu[np.argsort(xu)])
+    lo = np.interp(x, xl[np.argsort(xl)], yl[np.argsort(xl)])
+    assert np.all(y <= up + 1e-12) and np.all(y >= lo - 1e-12)
+    # The lattice: columns every dx from the leading edge, rows through y = 0.
+    np.testing.assert_allclose(np.round(x / dx) * dx, x, atol=1e-12)
+    np.testing.assert_allclose(np.round(y / dx) * dx, y, atol=1e-12)
+    # Area: the particle count times dx^2 against the integral of the thickness.
+    xs = np.linspace(0, c, 4001)
+    area = np.trapezoid(np.interp(xs, xu[np.argsort(xu)], yu[np.argsort(xu)])
+                        - np.interp(xs, xl[np.argsort(xl)], yl[np.argsort(xl)]), xs)
+    assert abs(len(x) * dx * dx / area - 1) < 0.03
+    # Missing no inner point: every lattice point well inside is there.
+    gx, gy = np.meshgrid(np.arange(0, c + dx / 2, dx), dx * np.arange(-150, 151))
+    gx, gy = gx.ravel(), gy.ravel()
+    gu = np.interp(gx, xu[np.argsort(xu)], yu[np.argsort(xu)])
+    gl = np.interp(gx, xl[np.argsort(xl)], yl[np.argsort(xl)])
+    well = (gy < gu - 1e-9) & (gy > gl + 1e-9)
+    assert well.sum() <= len(x) <= ((gy <= gu + 1e-9) & (gy >= gl - 1e-9)).sum()
+
+
+def test_naca_wing_and_bad_names():
+    x, y = G.get_4digit_naca_airfoil(0.1, "0012", 1.0)
+    wx, wy, wz = G.get_naca_wing(0.1, "0012", span=1.0, chord=1.0)
+    assert len(wx) == 11 * len(x)
+    np.testing.assert_allclose(np.unique(np.round(wz, 12)),
+                               np.round(np.arange(-0.5, 0.51, 0.1), 12))
+    for bad in ("012", "00a2", "2012"):
+        with pytest.raises(ValueError, match=repr(bad)):
+            G.get_4digit_naca_airfoil(0.1, bad)
+    with pytest.raises(ValueError, match="'26012'"):
+        G.get_5digit_naca_airfoil(0.1, "26012")
+    with pytest.raises(ValueError, match="neither"):
+        G.get_naca_wing(0.1, "123")
+    with pytest.raises(ValueError, match="'260'"):
+        G._get_m_k("260")

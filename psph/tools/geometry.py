@@ -5,8 +5,10 @@ in 3D) of a lattice of spacing ``dx``, in the same order as PySPH's function
 of the same name, so a ported scene gets the same particles with the same
 ids. ``rotate``, ``translate`` and ``extrude`` transform coordinates;
 ``remove_overlap_particles`` removes the particles of one array that sit
-within ``dx_solid`` of another's. ``box_wall_normals`` (psph's own) gives the
-wall normals of an open 2D tank.
+within ``dx_solid`` of another's, ``remove_repeated_points`` the repeats of
+a point cloud. The NACA generators fill 4- and 5-digit airfoils (and
+rectangular wings) with particles. ``box_wall_normals`` (psph's own) gives
+the wall normals of an open 2D tank.
 
 >>> import numpy as np
 >>> from psph.tools.geometry import box_wall_normals
@@ -14,8 +16,8 @@ wall normals of an open 2D tank.
 array([[1., 0.],
        [0., 1.]])
 
-Not here (PySPH has them): the NACA airfoil generators and the particle
-packing functions (``get_packed_*``, ``create_fluid_around_packing``).
+Not here (PySPH has them): the particle packing functions
+(``get_packed_*``, ``create_fluid_around_packing``).
 """
 
 from __future__ import annotations
@@ -29,7 +31,9 @@ __all__ = [
     "distance", "distance_2d", "matrix_exp", "extrude", "translate", "rotate",
     "get_2d_wall", "get_2d_tank", "get_2d_circle", "get_2d_hollow_circle",
     "get_3d_hollow_cylinder", "get_2d_block", "get_3d_sphere", "get_3d_block",
-    "find_overlap_particles", "remove_overlap_particles", "box_wall_normals",
+    "find_overlap_particles", "remove_overlap_particles", "remove_repeated_points",
+    "get_4digit_naca_airfoil", "get_5digit_naca_airfoil", "get_naca_wing",
+    "box_wall_normals",
 ]
 
 _ORIGIN2 = (0.0, 0.0)
@@ -270,6 +274,206 @@ def remove_overlap_particles(fluid_parray: Any, solid_parray: Any, dx_solid: flo
     :func:`find_overlap_particles` finds."""
     fluid_parray.remove_particles(find_overlap_particles(fluid_parray, solid_parray,
                                                          dx_solid, dim))
+def remove_repeated_points(x: Any, y: Any, z: Any, dx_triangle: float = 0.0
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points without their repeats (e.g. the shared corners of a
+    triangulated surface's vertices).
+
+    Each point is replaced by the first (lowest-index) point within
+    :math:`2\\epsilon` of it, :math:`\\epsilon` the machine epsilon of
+    float64 (an absolute distance, as PySPH's neighbour search with
+    ``h = eps`` has it), and each point chosen is kept once, in index order.
+    ``dx_triangle`` is accepted for PySPH's signature; PySPH 1.0b2 does not
+    use it either.
+    """
+    pts = np.column_stack([np.asarray(a, dtype=float).ravel() for a in (x, y, z)])
+    if pts.shape[0] == 0:
+        return pts[:, 0].copy(), pts[:, 1].copy(), pts[:, 2].copy()
+    tol = 2.0 * np.finfo(float).eps
+    # Candidate pairs: within tol in x, found in x order; then the 3D test.
+    order = np.argsort(pts[:, 0], kind="stable")
+    xs = pts[order, 0]
+    hi = np.searchsorted(xs, xs + tol, side="right")
+    width = hi - np.arange(len(xs)) - 1
+    first = order.copy()
+    if width.max() > 0:
+        a = np.repeat(np.arange(len(xs)), width)
+        b = a + 1 + (np.arange(len(a)) - np.repeat(np.cumsum(width) - width, width))
+        ia, ib = order[a], order[b]
+        near = np.sqrt(np.sum((pts[ia] - pts[ib]) ** 2, axis=1)) <= tol
+        ia, ib = ia[near], ib[near]
+        # Each point's lowest-index neighbour (itself included); one level,
+        # not transitive.
+        first = np.arange(len(pts))
+        np.minimum.at(first, ia, ib)
+        np.minimum.at(first, ib, ia)
+    keep = np.unique(first)
+    return pts[keep, 0], pts[keep, 1], pts[keep, 2]
+
+
+# -- NACA airfoils --------------------------------------------------------------------
+# The NACA definitions (Abbott & von Doenhoff, "Theory of Wing Sections", 1959;
+# summarised at https://en.wikipedia.org/wiki/NACA_airfoil).
+
+#: 5-digit camber constants ``(r, k1)`` for the design lift coefficient 0.3
+#: (first digit 2), by the second and third digits; the reflexed lines
+#: (third digit 1) also have ``k2 / k1``.
+_NACA5_CAMBER = {
+    "10": (0.0580, 361.4), "20": (0.1260, 51.64), "30": (0.2025, 15.957),
+    "40": (0.2900, 6.643), "50": (0.3910, 3.230),
+    "21": (0.1300, 51.990), "31": (0.2170, 15.793), "41": (0.3180, 6.520),
+    "51": (0.4410, 3.191),
+}
+_NACA5_REFLEX_K2_K1 = {"21": 0.000764, "31": 0.00677, "41": 0.0303, "51": 0.1355}
+
+
+def _get_m_k(series: str) -> tuple[float, float]:
+    """``(r, k1)`` of a 5-digit NACA camber line from its first three digits
+    (e.g. ``'230'``): the tabulated constants, ``k1`` scaled linearly with
+    the design lift coefficient (``0.15`` times the first digit)."""
+    key = str(series)[1:3]
+    if len(str(series)) != 3 or not str(series)[0].isdigit() or key not in _NACA5_CAMBER:
+        raise ValueError(f"NACA 5-digit series {series!r}: the second digit must be 1-5 "
+                         f"and the third 0 or 1 (reflexed from 2 on)")
+    r, k1 = _NACA5_CAMBER[key]
+    return r, k1 * int(str(series)[0]) / 2.0
+
+
+def _naca_thickness_digits(name: str, start: int) -> float | None:
+    """The thickness over chord from a NACA name's digits from ``start`` on
+    (``'12'`` is 0.12; a decimal part, ``'12.5'``, is accepted, as PySPH
+    does), None when they are not a positive number."""
+    try:
+        t = float(name[start:]) / 100.0
+    except ValueError:
+        return None
+    return t if 0.0 < t < 1.0 and name[start:start + 1].isdigit() else None
+
+
+def _naca_thickness(xn: np.ndarray, t: float) -> np.ndarray:
+    """Half-thickness over chord of the NACA 4-digit thickness form,
+    ``t`` the thickness over chord."""
+    return 5.0 * t * (0.2969 * np.sqrt(xn) - 0.1260 * xn - 0.3516 * xn ** 2
+                      + 0.2843 * xn ** 3 - 0.1015 * xn ** 4)
+
+
+def _naca4_camber(xn: np.ndarray, m: float, p: float) -> tuple[np.ndarray, np.ndarray]:
+    """Camber line over chord and its slope, 4-digit series."""
+    if m == 0.0 or p == 0.0:
+        return np.zeros_like(xn), np.zeros_like(xn)
+    front = xn < p
+    yc = np.where(front, m / p ** 2 * (2 * p * xn - xn ** 2),
+                  m / (1 - p) ** 2 * (1 - 2 * p + 2 * p * xn - xn ** 2))
+    slope = np.where(front, 2 * m / p ** 2 * (p - xn), 2 * m / (1 - p) ** 2 * (p - xn))
+    return yc, slope
+
+
+def _naca5_camber(xn: np.ndarray, series: str) -> tuple[np.ndarray, np.ndarray]:
+    """Camber line over chord and its slope, 5-digit series."""
+    r, k1 = _get_m_k(series)
+    front = xn < r
+    if series[2] == "0":
+        yc = np.where(front, k1 / 6 * (xn ** 3 - 3 * r * xn ** 2 + r * r * (3 - r) * xn),
+                      k1 * r ** 3 / 6 * (1 - xn))
+        slope = np.where(front, k1 / 6 * (3 * xn ** 2 - 6 * r * xn + r * r * (3 - r)),
+                         -k1 * r ** 3 / 6)
+        return yc, slope
+    q = _NACA5_REFLEX_K2_K1[series[1:3]]
+    base = -q * (1 - r) ** 3 * xn - r ** 3 * xn + r ** 3
+    yc = np.where(front, k1 / 6 * ((xn - r) ** 3 + base),
+                  k1 / 6 * (q * (xn - r) ** 3 + base))
+    dbase = -q * (1 - r) ** 3 - r ** 3
+    slope = np.where(front, k1 / 6 * (3 * (xn - r) ** 2 + dbase),
+                     k1 / 6 * (3 * q * (xn - r) ** 2 + dbase))
+    return yc, slope
+
+
+def _fill_airfoil(dx: float, c: float, t: float, camber: Any, name: str
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The lattice points (spacing ``dx``, rows through ``y = 0``, the first
+    column at the leading edge ``x = 0``; column by column) inside the
+    airfoil of chord ``c``, thickness ``t`` (over chord) and camber line
+    ``camber(xn) -> (yc, slope)``."""
+    if not (dx > 0 and c > 0):
+        raise ValueError(f"NACA airfoil {name!r}: dx and the chord must be positive, got "
+                         f"dx={dx!r}, c={c!r}")
+    # The surfaces, offset normal to the camber line, on a cosine-spaced chord.
+    xn = 0.5 * (1.0 - np.cos(np.linspace(0.0, np.pi, 4001)))
+    yt = _naca_thickness(xn, t)
+    yc, slope = camber(xn)
+    theta = np.arctan(slope)
+    xu, yu = xn - yt * np.sin(theta), yc + yt * np.cos(theta)
+    xl, yl = xn + yt * np.sin(theta), yc - yt * np.cos(theta)
+    iu, il = np.argsort(xu, kind="stable"), np.argsort(xl, kind="stable")
+    xs = np.arange(0.0, c * (1.0 + 1e-12) + 0.5 * dx, dx)
+    xs = xs[xs <= c * (1.0 + 1e-12)]
+    k = int(np.ceil(c / dx))
+    ys = dx * np.arange(-k, k + 1)
+    gx, gy = (a.ravel() for a in np.meshgrid(xs, ys, indexing="ij"))
+    upper = c * np.interp(gx / c, xu[iu], yu[iu])
+    lower = c * np.interp(gx / c, xl[il], yl[il])
+    inside = (gy <= upper) & (gy >= lower)
+    return gx[inside], gy[inside]
+
+
+def get_4digit_naca_airfoil(dx: float = 0.01, airfoil: str = "0012", c: float = 1.0
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """A solid 2D NACA 4-digit airfoil ``'MPTT'`` of chord ``c``, filled with
+    particles of spacing ``dx`` (leading edge at the origin, chord along x).
+
+    ``M``: maximum camber in % of the chord, ``P``: its position in tenths of
+    the chord, ``TT``: thickness in % of the chord (a decimal part, ``'2412.5'``,
+    is accepted, as PySPH does). PySPH 1.0b2 leaves its
+    camber line unscaled by the chord and moves each lattice point along x;
+    psph scales the whole section by the chord and keeps the lattice.
+    """
+    a = str(airfoil)
+    t = _naca_thickness_digits(a, 2)
+    if len(a) < 4 or not a[:2].isdigit() or t is None:
+        raise ValueError(f"NACA 4-digit airfoil {airfoil!r}: give four digits, e.g. '2412'")
+    m, p = int(a[0]) / 100.0, int(a[1]) / 10.0
+    if (m == 0.0) != (p == 0.0):
+        raise ValueError(f"NACA 4-digit airfoil {airfoil!r}: a cambered section needs both "
+                         f"its camber and its position")
+    return _fill_airfoil(dx, c, t, lambda xn: _naca4_camber(xn, m, p), a)
+
+
+def get_5digit_naca_airfoil(dx: float = 0.01, airfoil: str = "23112", c: float = 1.0
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """A solid 2D NACA 5-digit airfoil ``'LPQTT'`` of chord ``c``, filled with
+    particles of spacing ``dx``.
+
+    ``L``: design lift coefficient in units of 0.15, ``P``: position of the
+    maximum camber in units of 0.05 of the chord (1-5), ``Q``: 0 for a
+    normal camber line, 1 for a reflexed one, ``TT``: thickness in % of the
+    chord.
+    """
+    a = str(airfoil)
+    t = _naca_thickness_digits(a, 3)
+    if len(a) < 5 or not a[:3].isdigit() or t is None:
+        raise ValueError(f"NACA 5-digit airfoil {airfoil!r}: give five digits, e.g. '23012'")
+    if a[1:3] not in _NACA5_CAMBER:
+        raise ValueError(f"NACA 5-digit airfoil {airfoil!r}: the second digit must be 1-5 "
+                         f"and the third 0 or 1 (reflexed from 2 on)")
+    return _fill_airfoil(dx, c, t, lambda xn: _naca5_camber(xn, a[:3]), a)
+
+
+def get_naca_wing(dx: float = 0.01, airfoil: str = "0012", span: float = 1.0,
+                  chord: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A rectangular wing: the 4- or 5-digit NACA section ``airfoil``
+    (:func:`get_4digit_naca_airfoil`, :func:`get_5digit_naca_airfoil`)
+    extruded over ``span`` along z (centred on z = 0)."""
+    a = str(airfoil)
+    if len(a) == 4:
+        x, y = get_4digit_naca_airfoil(dx, a, chord)
+    elif len(a) == 5:
+        x, y = get_5digit_naca_airfoil(dx, a, chord)
+    else:
+        raise ValueError(f"get_naca_wing: airfoil {airfoil!r} is neither a 4- nor a 5-digit "
+                         f"NACA section")
+    return extrude(x, y, dx, span)
+
+
 def box_wall_normals(x: np.ndarray, y: np.ndarray, width: float) -> np.ndarray:
     """Unit wall normals (n, 3) for the wall particles of an open 2D tank.
 
