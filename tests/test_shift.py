@@ -260,3 +260,69 @@ def test_shift_positions_tool_on_ranks_equals_serial(kind, correct):
             elif not np.allclose(got, want, rtol=1e-12, atol=1e-14):
                 problems.append(f"{prop} differs from serial by {np.max(np.abs(got - want))}")
     assert_all_ranks(comm, problems, "ShiftPositions on ranks")
+
+
+# -- PySPH's SimpleRemesher tool ----------------------------------------------------------
+def test_simple_remesher_puts_particles_back_with_shepard_values():
+    """After the particles moved, every freq-th step they return to their
+    points (by gid, whatever their order) and take the Shepard interpolation
+    of the state before, periodic images included."""
+    from psph.solver.tools import SimpleRemesher
+
+    pa = lattice(0.0, seed=8)
+    n = pa.num_real_particles
+    home = np.column_stack([pa.x[:n], pa.y[:n]]).copy()
+    app = tool_app(pa, 1e-3)
+    calls = []
+    nnps = app.solver.nnps
+    app.solver.integrator = SimpleNamespace(flush_domain=lambda: (calls.append("flush"),
+                                                                  nnps.update_domain()),
+                                            update_domain=lambda: calls.append("stale"))
+    tool = SimpleRemesher(app, "fluid", props=["u", "rho"], freq=3)
+    # The particles drift and get reordered; the state is what it is.
+    rng = np.random.default_rng(9)
+    pa.x[:n] = (pa.x[:n] + 0.3 * DX * rng.uniform(-1, 1, n)) % 1.0
+    pa.y[:n] = (pa.y[:n] + 0.3 * DX * rng.uniform(-1, 1, n)) % 1.0
+    perm = rng.permutation(n)
+    for prop in list(pa.properties):
+        stride = pa.stride.get(prop, 1)
+        if stride == 1:
+            pa.properties[prop][:n] = pa.properties[prop][:n][perm]
+    nnps.update_domain()
+    before = {k: np.array(pa.properties[k][:n]) for k in ("x", "y", "u", "rho", "gid", "h")}
+    for count in (1, 2):
+        app.solver.count = count
+        tool.post_step(app.solver)
+    assert calls == [] and np.array_equal(pa.x[:n], before["x"])
+    app.solver.count = 3
+    tool.post_step(app.solver)
+    assert calls == ["flush", "stale"]
+    gid = pa.gid[:n]
+    np.testing.assert_array_equal(pa.x[:n], home[gid, 0])
+    np.testing.assert_array_equal(pa.y[:n], home[gid, 1])
+    # Shepard over the periodic images of the drifted state, at the points.
+    dx = home[gid, 0][:, None] - before["x"][None, :]
+    dy = home[gid, 1][:, None] - before["y"][None, :]
+    dx -= np.round(dx)
+    dy -= np.round(dy)
+    w, _ = quintic_w_dwdq(np.hypot(dx, dy), before["h"][None, :] + 0 * dx)
+    for prop in ("u", "rho"):
+        want = (w * before[prop][None, :]).sum(axis=1) / w.sum(axis=1)
+        assert relative_error(pa.properties[prop][:n], want) < 1e-12
+    assert np.abs(pa.u[:n] - before["u"]).max() > 1e-3  # it did change them
+
+
+def test_simple_remesher_errors_name_the_problem():
+    from psph.solver.tools import SimpleRemesher
+
+    pa = lattice(0.0, seed=8)
+    app = tool_app(pa, 1e-3)
+    with pytest.raises(ValueError, match="no particle array 'water'"):
+        SimpleRemesher(app, "water", props=["u"])
+    with pytest.raises(ValueError, match="no property 'T'"):
+        SimpleRemesher(app, "fluid", props=["u", "T"])
+    with pytest.raises(ValueError, match="xi has 3 points"):
+        SimpleRemesher(app, "fluid", props=["u"], xi=np.zeros(3))
+    app.solver.comm = SimpleNamespace(size=2)
+    with pytest.raises(NotImplementedError, match="serial runs only"):
+        SimpleRemesher(app, "fluid", props=["u"])

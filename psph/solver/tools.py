@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Tool", "ShiftPositions"]
+__all__ = ["Tool", "ShiftPositions", "SimpleRemesher"]
 
 
 class Tool:
@@ -170,3 +170,118 @@ class ShiftPositions(Tool):
             if updater is not None:
                 updater()
         self.count += 1
+
+
+class SimpleRemesher(Tool):
+    """Every ``freq`` steps, put the particles of one array back on fixed
+    points and give them the properties interpolated there (PySPH's
+    ``pysph.solver.tools.SimpleRemesher``).
+
+    The properties ``props`` are interpolated (Shepard, or ``equations``
+    writing ``prop`` of the array ``interpolate``; see
+    :class:`psph.tools.interpolator.Interpolator`) from every array of the
+    run, as PySPH does, at the points, all of them from the state before
+    the remesh; then each particle moves to its point and takes the values.
+    The points are the array's positions when the remesher is made, or
+    ``xi, yi, zi``, one per particle. They belong to the particles by
+    ``gid``, so psph's particle reordering does not mix them up. Periodic
+    ghost copies are brought up to date first and follow after.
+
+    Serial runs only: under MPI a point can lie on another rank than its
+    particle; it says so at creation.
+
+    Parameters
+    ----------
+    app
+        The application (its solver set up: create the tool in
+        ``create_tools``).
+    array_name
+        The array to remesh.
+    props
+        The properties to interpolate.
+    freq
+        Remesh after every ``freq``-th step (0: never).
+    xi, yi, zi
+        The points (default: the array's positions now).
+    kernel
+        The interpolation kernel (default: the solver's).
+    equations
+        Interpolation equations instead of Shepard's.
+    """
+
+    def __init__(self, app: Any, array_name: str, props: Any, freq: int = 100,
+                 xi: Any = None, yi: Any = None, zi: Any = None, kernel: Any = None,
+                 equations: Any = None) -> None:
+        solver = app.solver
+        if solver.comm.size > 1:
+            raise NotImplementedError("SimpleRemesher runs in serial runs only in psph (a "
+                                      "particle's point can lie on another rank)")
+        arrays = {pa.name: pa for pa in solver.particles}
+        if array_name not in arrays:
+            raise ValueError(f"SimpleRemesher: no particle array {array_name!r} (arrays: "
+                             f"{sorted(arrays)})")
+        arr = arrays[array_name]
+        props = [props] if isinstance(props, str) else list(props)
+        missing = [p for p in props if p not in arr.properties]
+        if missing:
+            raise ValueError(f"SimpleRemesher: array {array_name!r} has no propert"
+                             f"{'y' if len(missing) == 1 else 'ies'} "
+                             f"{', '.join(map(repr, missing))}")
+        strided = [p for p in props if arr.stride.get(p, 1) != 1]
+        if strided:
+            raise ValueError(f"SimpleRemesher: property {strided[0]!r} of array "
+                             f"{array_name!r} has several values per particle; only "
+                             f"scalar properties are interpolated")
+        n = arr.num_real_particles
+        points = []
+        for name, given in (("xi", xi), ("yi", yi), ("zi", zi)):
+            c = np.array(arr.properties[name[0]][:n] if given is None else given,
+                         dtype=float).ravel()
+            if c.shape != (n,):
+                raise ValueError(f"SimpleRemesher: {name} has {c.size} points, array "
+                                 f"{array_name!r} {n} particles")
+            points.append(c)
+        order = np.argsort(arr.gid[:n], kind="stable")
+        self._gids = np.array(arr.gid[:n][order])
+        if np.any(np.diff(self._gids) == 0):
+            raise ValueError(f"SimpleRemesher: array {array_name!r} has repeated gids")
+        self._points = [c[order] for c in points]
+        self.solver = solver
+        self.array = arr
+        self.props = props
+        self.freq = int(freq)
+        self.kernel = kernel if kernel is not None else solver.kernel
+        self.equations = equations
+        self._interp: Any = None
+
+    def post_step(self, solver: Any) -> None:
+        if self.freq > 0 and solver.count > 0 and solver.count % self.freq == 0:
+            self.remesh()
+
+    def remesh(self) -> None:
+        """Interpolate and move the particles now."""
+        from ..tools.interpolator import Interpolator
+
+        integ = getattr(self.solver, "integrator", None)
+        if integ is not None:
+            integ.flush_domain()  # the ghost copies at the step's end
+        arr = self.array
+        n = arr.num_real_particles
+        gids = arr.gid[:n]
+        k = np.searchsorted(self._gids, gids)
+        k = np.minimum(k, len(self._gids) - 1)
+        if n and not np.array_equal(self._gids[k], gids):
+            raise ValueError(f"SimpleRemesher: array {arr.name!r} has particles that were "
+                             f"not there when the remesher was made")
+        x, y, z = (c[k] for c in self._points)
+        if self._interp is None:
+            self._interp = Interpolator(self.solver.particles, x=x, y=y, z=z,
+                                        kernel=self.kernel, equations=self.equations)
+        else:
+            self._interp.set_interpolation_points(x=x, y=y, z=z)
+        values = {p: np.atleast_1d(self._interp.interpolate(p)) for p in self.props}
+        arr.x[:n], arr.y[:n], arr.z[:n] = x, y, z
+        for p, v in values.items():
+            arr.properties[p][:n] = v
+        if integ is not None:
+            integ.update_domain()  # the copies and cells follow
