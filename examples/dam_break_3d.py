@@ -375,8 +375,9 @@ class DamBreak3D(Scene):
         vol = np.full(x.size, sx * sy * sz)
         x, y, z = np.concatenate([x, ox]), np.concatenate([y, oy]), np.concatenate([z, oz])
         vol = np.concatenate([vol, np.full(ox.size, bsx * bsy * bsz)])
-        # The walls beside the column start at its hydrostatic density.
-        rho = np.where(x > COLUMN_X[0] - self.dx, self.hydrostatic_density(z), RHO0)
+        # The walls under and beside the column start at its hydrostatic
+        # density; those in front of its face (x < 1.992) at rest density.
+        rho = np.where(x > COLUMN_X[0], self.hydrostatic_density(z), RHO0)
         return x, y, z, rho, vol
 
     def create_particles_share(self, share):
@@ -538,9 +539,12 @@ class DamBreak3D(Scene):
             "P1_impact_mean": p1["psph"].get("impact_mean", math.nan),
             "P1_impact_mean_exp": p1["experiment"]["impact_mean"],
         }
-        for name in ("H2", "H3"):
-            goals[f"{name}_rms"] = rms_against(exp["t"], exp[name], t, series[name], T_END) \
-                if t.size else math.nan
+        for name in HEIGHTS:
+            rms = rms_against(exp["t"], exp[name], t, series[name], T_END) if t.size \
+                else math.nan
+            sensors[name]["psph"]["rms"] = rms
+            if name in ("H2", "H3"):
+                goals[f"{name}_rms"] = rms
         s = self.solver
         return {"scene": "dam_break_3d", "dx": self.dx, "hdx": self.options.hdx,
                 "wall": self.options.wall, "c0": self.c0,
@@ -574,6 +578,9 @@ class DamBreak3D(Scene):
                          f"{a.get('mean_2_6', math.nan) * unit:9.3f} "
                          f"{b['mean_2_6'] * unit:9.3f}")
         lines.append("(pressures in kPa, heights in m; arrival: P > 1 kPa, H > 0.02 m)")
+        lines.append("water heights' RMS error against the experiment over 0-6 s: "
+                     + ", ".join(f"{name} {info['sensors'][name]['psph']['rms']:.4f} m"
+                                 for name in HEIGHTS))
         lines.append("the water's leading edge reached "
                      + ", ".join(f"{k} ({x:.3f} m) at {info['front_arrival'][k]:.3f} s"
                                  for k, x in (*zip(HEIGHTS[:3], GAUGE_X[:3]),

@@ -39,6 +39,8 @@ def test_dam_break_3d_smoke(tmp_path):
     info = json.load(open(summary))
     assert info["scene"] == "dam_break_3d" and info["steps"] == 20 and info["nprocs"] == 1
     assert info["outside_tank"] == 0
+    assert all(math.isfinite(info["sensors"][h]["psph"]["rms"]) for h in ("H1", "H4"))
+    assert "water heights' RMS error" in out
     assert info["sensors"]["P1"]["experiment"]["arrival"] == pytest.approx(0.394, abs=0.01)
 
 
@@ -61,6 +63,19 @@ def test_the_scene_matches_the_issue():
     assert in_box.sum() > 0
     inside_tank = (xb > 0) & (xb < 3.22) & (yb > 0) & (yb < 1) & (zb > 0)
     assert np.all(in_box == inside_tank)  # only the box stands inside the tank
+
+
+def test_only_the_walls_under_and_beside_the_column_start_under_pressure():
+    """The floor in front of the column's face starts at rest density (a row
+    0.04 m ahead of it started at the column's hydrostatic density)."""
+    app = db3d.DamBreak3D(fname="x")
+    app._parse([])  # the default dx = 0.04
+    x, y, z, rho, _ = app.wall_particles()
+    ahead = x < 1.992
+    assert np.all(rho[ahead] == 1000.0)
+    under = (x > 1.992) & (x < 3.22) & (z < 0)
+    np.testing.assert_allclose(rho[under], app.hydrostatic_density(z[under]))
+    assert rho[under].min() > 1000.0
 
 
 def test_shares_make_the_serial_scene_in_order():
