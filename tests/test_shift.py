@@ -290,11 +290,11 @@ def test_simple_remesher_puts_particles_back_with_shepard_values():
             pa.properties[prop][:n] = pa.properties[prop][:n][perm]
     nnps.update_domain()
     before = {k: np.array(pa.properties[k][:n]) for k in ("x", "y", "u", "rho", "gid", "h")}
-    for count in (1, 2):
+    for count in (1, 2, 3):  # PySPH's schedule: after steps freq + 1, 2 freq + 1, ...
         app.solver.count = count
         tool.post_step(app.solver)
     assert calls == [] and np.array_equal(pa.x[:n], before["x"])
-    app.solver.count = 3
+    app.solver.count = 4
     tool.post_step(app.solver)
     assert calls == ["flush", "stale"]
     gid = pa.gid[:n]

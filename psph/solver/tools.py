@@ -175,7 +175,8 @@ class ShiftPositions(Tool):
 class SimpleRemesher(Tool):
     """Every ``freq`` steps, put the particles of one array back on fixed
     points and give them the properties interpolated there (PySPH's
-    ``pysph.solver.tools.SimpleRemesher``).
+    ``pysph.solver.tools.SimpleRemesher``), after the same steps as PySPH:
+    steps ``freq + 1``, ``2 freq + 1``, ...
 
     The properties ``props`` are interpolated (Shepard, or ``equations``
     writing ``prop`` of the array ``interpolate``; see
@@ -200,7 +201,7 @@ class SimpleRemesher(Tool):
     props
         The properties to interpolate.
     freq
-        Remesh after every ``freq``-th step (0: never).
+        Remesh every ``freq`` steps (0: never).
     xi, yi, zi
         The points (default: the array's positions now).
     kernel
@@ -255,7 +256,11 @@ class SimpleRemesher(Tool):
         self._interp: Any = None
 
     def post_step(self, solver: Any) -> None:
-        if self.freq > 0 and solver.count > 0 and solver.count % self.freq == 0:
+        # PySPH's schedule: its post-step hooks see the step count before it
+        # advances (psph's see it after), and it remeshes when that count
+        # is a positive multiple of freq: after steps freq + 1, 2 freq + 1, ...
+        before = solver.count - 1
+        if self.freq > 0 and before > 0 and before % self.freq == 0:
             self.remesh()
 
     def remesh(self) -> None:
