@@ -18,6 +18,8 @@ The package has one module per concern:
 - :mod:`~psph.solver.io.writer`: :func:`dump`, collective, with no gather;
 - :mod:`~psph.solver.io.reader`: :func:`load`, :func:`load_share` (one
   rank's rows, for restart), :func:`file_info`;
+- :mod:`~psph.solver.io.pysph_files`: reading PySPH's HDF5 output files
+  (through :func:`load`);
 - :mod:`~psph.solver.io.series`: the files of a run (:func:`output_filename`,
   :func:`get_files`, :func:`iter_output`);
 - :mod:`~psph.solver.io.xdmf`: :func:`write_xdmf`, :func:`update_xdmf`;

@@ -22,11 +22,13 @@ from psph.base.particle_array import BOOKKEEPING, TYPE_TO_DTYPE, ParticleArray
 
 from .array_data import ArrayData
 from .layout import FORMAT_NAME, FORMAT_VERSION, OutputFileError, _from_attribute
+from .pysph_files import is_pysph_file, read_pysph_file
 from .slabs import buffer_stats, check_buffer_bytes, chunk_rows, share
 
 
-def _open_output(path: str) -> h5py.File:
-    """Open a psph output file for reading, with errors that name it."""
+def _open_output(path: str, allow_pysph: bool = False) -> h5py.File:
+    """Open a psph output file (or, with ``allow_pysph``, a PySPH one) for
+    reading, with errors that name it."""
     if not os.path.exists(path):
         raise FileNotFoundError(f"psph output file {path!r} does not exist")
     if os.path.isdir(path):
@@ -39,7 +41,8 @@ def _open_output(path: str) -> h5py.File:
         raise OutputFileError(f"{path!r} cannot be opened as HDF5 (truncated or corrupted?): "
                               f"{exc}") from exc
     try:
-        _check_format(f, path)
+        if not (allow_pysph and is_pysph_file(f)):
+            _check_format(f, path)
     except BaseException:
         f.close()
         raise
@@ -48,6 +51,10 @@ def _open_output(path: str) -> h5py.File:
 
 def _check_format(f: h5py.File, path: str) -> None:
     fmt = _from_attribute(f.attrs.get("format"))
+    if fmt is None and is_pysph_file(f):
+        raise OutputFileError(f"{path!r} is a PySPH output file: psph's load() reads it "
+                              f"(for post-processing), but this needs a psph output file "
+                              f"(a restart cannot start from a PySPH file)")
     if fmt != FORMAT_NAME:
         raise OutputFileError(f"{path!r} is an HDF5 file but not a psph output file: its root "
                               f"attribute 'format' is {fmt!r}, not {FORMAT_NAME!r}")
@@ -135,7 +142,7 @@ def _read_header(f: h5py.File, path: str) -> dict[str, Any]:
     except (TypeError, ValueError) as exc:
         raise OutputFileError(f"{path!r}: the 'parameters' attribute is not valid JSON "
                               f"({exc})") from exc
-    info = {"filename": path,
+    info = {"filename": path, "format": FORMAT_NAME,
             "format_version": _from_attribute(f.attrs["format_version"]),
             "psph_version": _from_attribute(f.attrs.get("psph_version", "")),
             "detailed_output": bool(f.attrs.get("detailed_output", False)),
@@ -146,6 +153,10 @@ def _read_header(f: h5py.File, path: str) -> dict[str, Any]:
 def load(filename: str | os.PathLike, properties: Sequence[str] | None = None
          ) -> dict[str, Any]:
     """Read a psph output file, each array's particles sorted by ``gid``.
+
+    PySPH's HDF5 output files are read too (see
+    :mod:`psph.solver.io.pysph_files`): their properties, constants and
+    ``t``, ``dt``, ``count``; ``info['format']`` is then ``'pysph'``.
 
     ``properties`` limits what is read to those properties (of every array
     that has them) and the bookkeeping ones (``tag``, ``pid``, ``gid``):
@@ -168,6 +179,13 @@ def load(filename: str | os.PathLike, properties: Sequence[str] | None = None
         The file is not HDF5, not a psph output file, or is damaged; the
         message names the file (and the array and property).
     """
+    path = os.fspath(filename)
+    with _open_output(path, allow_pysph=True) as f:
+        if is_pysph_file(f):
+            out = read_pysph_file(f, path, only=properties)
+            out["arrays"] = {name: _sorted_by_gid(data).to_particle_array()
+                             for name, data in out["arrays"].items()}
+            return out
     return _read_file(filename, lambda group, path: _sorted_by_gid(
         _read_array(group, path, only=properties)).to_particle_array())
 
