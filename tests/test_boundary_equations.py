@@ -41,15 +41,25 @@ def as_dict(pa):
     return {k: np.array(v) for k, v in pa.properties.items()}
 
 
-def run(eq, fluid, wall):
-    SPHEvaluator([fluid, wall], [Group([eq])], dim=2, kernel=CubicSpline(dim=2)).evaluate()
-    return as_dict(fluid)
+K, BETA, HK = 4.0, 1.5, 0.5 * H  # MK's force reaches 2 HK = H: within the search
+
+
+def run_both():
+    """Both forces in one compiled module (one copy of the fluid each):
+    the fluid before, and after each force."""
+    fluid, wall = scene()
+    before = as_dict(fluid)
+    fluid_mk = fluid.copy()
+    fluid_mk.set_name("fluid_mk")
+    eqs = [MonaghanBoundaryForce("fluid", ["wall"], deltap=DX),
+           MonaghanKajtarBoundaryForce("fluid_mk", ["wall"], K=K, beta=BETA, h=HK)]
+    SPHEvaluator([fluid, fluid_mk, wall], [Group(eqs)], dim=2,
+                 kernel=CubicSpline(dim=2)).evaluate()
+    return before, as_dict(wall), as_dict(fluid), as_dict(fluid_mk)
 
 
 def test_monaghan_boundary_force_against_brute_force():
-    fluid, wall = scene()
-    f, w = as_dict(fluid), as_dict(wall)
-    out = run(MonaghanBoundaryForce("fluid", ["wall"], deltap=DX), fluid, wall)
+    f, w, out, _ = run_both()
     pr = make_pairs(f, radius_scale=2.0, source=w)
     along, y = pr.XIJ[:, 0], pr.XIJ[:, 1]  # tangent x, normal y
     q = y / f["h"][pr.i]
@@ -69,11 +79,8 @@ def test_monaghan_boundary_force_against_brute_force():
 
 
 def test_monaghan_kajtar_boundary_force_against_brute_force():
-    fluid, wall = scene()
-    f, w = as_dict(fluid), as_dict(wall)
-    K, beta, h = 4.0, 1.5, 0.5 * H  # reaches 2h = H: within the neighbour search
-    out = run(MonaghanKajtarBoundaryForce("fluid", ["wall"], K=K, beta=beta, h=h),
-              fluid, wall)
+    f, w, _, out = run_both()
+    beta, h = BETA, HK
     pr = make_pairs(f, radius_scale=2.0, source=w)
     r = np.sqrt(pr.R2IJ)
     q = r / h
