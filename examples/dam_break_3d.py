@@ -68,8 +68,8 @@ with it). The model leaves out the air (which cushions the impacts in the
 experiment) and the gate.
 
 Resolution: ``--dx`` (default 0.04 m: 10,850 fluid and 34,376 wall
-particles, 13,113 steps to t = 6 s, 20 minutes on 2 ranks of a busy 2-core
-machine; the agreement with the experiment is in docs/accuracy.md). The
+particles, about 13,100 steps to t = 6 s, 20-47 minutes on 2 ranks of a
+busy 2-core machine; the agreement with the experiment is in docs/accuracy.md). The
 box is only four particles thick at the default, so the pressures on it are
 coarse; ``--dx 0.02`` (86,000 fluid particles)
 is the first resolution that resolves P1-P4 separately.
