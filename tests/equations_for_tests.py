@@ -331,3 +331,69 @@ class FullDot(Equation):
     def loop(self, d_idx, s_idx, d_sa, d_sb, s_m, VIJ, DWIJ):
         d_sa[d_idx] += s_m[s_idx] * (VIJ[0] * DWIJ[0] + VIJ[1] * DWIJ[1] + VIJ[2] * DWIJ[2])
         d_sb[d_idx] += s_m[s_idx] * DWIJ[2]
+
+
+# -- pair methods (loop_pair) for the plan's checks -----------------------------------
+class PairSum(Equation):
+    """sum_j m_j W_ij into ``sa``, with a correct ``loop_pair``."""
+
+    def initialize(self, d_idx, d_sa):
+        d_sa[d_idx] = 0.0
+
+    def loop(self, d_idx, s_idx, d_sa, s_m, WIJ):
+        d_sa[d_idx] += s_m[s_idx] * WIJ
+
+    def loop_pair(self, d_idx, s_idx, d_sa, s_sa, d_m, s_m, WIJ):
+        d_sa[d_idx] += s_m[s_idx] * WIJ
+        s_sa[s_idx] += d_m[d_idx] * WIJ
+
+
+class PairReadsSa(Equation):
+    """Reads ``sa`` (which :class:`PairSum` adds to) and writes ``sb``."""
+
+    def loop(self, d_idx, s_idx, d_sb, d_sa, WIJ):
+        d_sb[d_idx] += d_sa[d_idx] * WIJ
+
+    def loop_pair(self, d_idx, s_idx, d_sb, s_sb, d_sa, s_sa, WIJ):
+        d_sb[d_idx] += d_sa[d_idx] * WIJ
+        s_sb[s_idx] += s_sa[s_idx] * WIJ
+
+
+class PairOneSided(Equation):
+    """A wrong ``loop_pair``: it adds to the destination particle only."""
+
+    def loop(self, d_idx, s_idx, d_sa, s_m, WIJ):
+        d_sa[d_idx] += s_m[s_idx] * WIJ
+
+    def loop_pair(self, d_idx, s_idx, d_sa, s_m, WIJ):
+        d_sa[d_idx] += s_m[s_idx] * WIJ
+
+
+class PairWritesOther(Equation):
+    """A wrong ``loop_pair``: it writes ``sb`` where ``loop`` writes ``sa``."""
+
+    def loop(self, d_idx, s_idx, d_sa, s_m, WIJ):
+        d_sa[d_idx] += s_m[s_idx] * WIJ
+
+    def loop_pair(self, d_idx, s_idx, d_sb, s_sb, WIJ):
+        d_sb[d_idx] += WIJ
+        s_sb[s_idx] += WIJ
+
+
+class PairWithoutLoop(Equation):
+    """A ``loop_pair`` with no ``loop`` to fall back on."""
+
+    def loop_pair(self, d_idx, s_idx, d_sa, s_sa, WIJ):
+        d_sa[d_idx] += WIJ
+        s_sa[s_idx] += WIJ
+
+
+class PairUsesNbrs(Equation):
+    """A ``loop_pair`` that names the neighbour list of ``loop_all``."""
+
+    def loop(self, d_idx, s_idx, d_sa, WIJ):
+        d_sa[d_idx] += WIJ
+
+    def loop_pair(self, d_idx, s_idx, d_sa, s_sa, NBRS, N_NBRS):
+        d_sa[d_idx] += N_NBRS
+        s_sa[s_idx] += N_NBRS

@@ -108,6 +108,31 @@ def test_dam_break_serial_equals_parallel():
 
 
 @pytest.mark.mpi
+def test_dam_break_pairwise_serial_equals_parallel_to_round_off():
+    """The fluid's pairs are evaluated once (loop_pair) among local particles
+    and from the local side (loop) with halo copies: after 3 steps the ranks
+    agree with the serial run to 1e-12 (the sums of the two runs differ in
+    order where the split cuts them)."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    args = ["--max-steps", "3", "--pfreq", "3"]
+    on_root(comm, lambda: run_serial(DAM_BREAK, ["--no-plot", "-d",
+                                                 os.path.join(base, "serial"), *args]))
+    app = run_parallel(dam_break_app(), ["-d", os.path.join(base, "parallel"), *args])
+    plan = app.solver.integrator.acceleration_eval.plan
+    pairwise = [(p.dest, sl.source) for p in plan.passes for sl in p.sources if sl.symmetric]
+    assert_all_ranks(comm, [] if ("fluid", "fluid") in pairwise else
+                     [f"the fluid's pairs are not pairwise: {pairwise}"], "plan")
+
+    def check():
+        last = [io.get_files(os.path.join(base, d), "dam_break")[-1]
+                for d in ("serial", "parallel")]
+        return compare_by_gid(*last, props=("x", "y", "u", "v", "rho", "p"), rtol=1e-12)
+
+    on_root(comm, check)
+
+
+@pytest.mark.mpi
 def test_restart_across_rank_counts():
     """Serial run -> restart on N ranks, and N-rank run -> restart serially;
     both end where the uninterrupted run ends."""

@@ -22,7 +22,9 @@ signature is built from those records and the field table
 
 from __future__ import annotations
 
-from ..lang.symbols import ALWAYS, PAIR_SYMBOLS, in_order, is_symbol
+from typing import Callable
+
+from ..lang.symbols import ALWAYS, PAIR_SYMBOLS, PairSymbol, in_order, is_symbol
 from .plan import Call, ModulePlan, Pass, SourceLoop
 
 HEADER = """\
@@ -115,6 +117,7 @@ class CythonWriter:
         type (``__restrict__`` pointers for the property and cell arrays)."""
         out = {name: _rp(t) for name, t in self.ptr_types.items()}
         out.update(_GRID_FIELDS)
+        out.update({f"nr_{arr}": "long" for arr in self.plan.array_names})
         return out
 
     # -- pieces -----------------------------------------------------------------------
@@ -288,6 +291,17 @@ class CythonWriter:
                 out += ["                " + b for b in body]
             out.append("")
             return out
+        pairwise = self.pairwise_loops(ps)
+        if pairwise:
+            out.append("        with nogil:")
+            for sl in pairwise:
+                _, args, _ = self.pairwise_function(ps, sl)
+                out.append(f"            _sym_{ps.index}_{sl.source}(t, dt, {', '.join(args)})")
+            if self.per_particle_loops(ps):
+                _, args, _ = self.neighbour_function(ps)
+                out += ["    " + self.loop_header("n"),
+                        f"                _nb_{ps.index}(d_idx, t, dt, {', '.join(args)})"]
+            return out + [""]
         _, args, _ = self.neighbour_function(ps)
         if ps.has_loop_all:
             return out + self.loop_all_pass_body(ps, args)
@@ -324,48 +338,219 @@ class CythonWriter:
         out += ["        finally:", "            free(nbuf)", ""]
         return out
 
-    def neighbour_function(self, ps: Pass) -> tuple[list[str], list[str], str]:
-        """The module-level function for one destination particle of a
-        neighbour pass: its parameters, the Runner values to call it with and
-        its source. Pointers arrive as ``__restrict__`` parameters and the
-        parameter structs by value."""
-        refs = _Refs(in_method=False)
-        body = "\n".join(self.neighbour_body(ps, refs))
+    def signature(self, refs: _Refs) -> tuple[list[str], list[str]]:
+        """The parameters of a module-level function whose body referred to
+        fields through ``refs``, and the Runner values to call it with.
+        Pointers arrive as ``__restrict__`` parameters and the parameter
+        structs by value."""
         types = self.fields()
         params = [f"{types[n]} {n}" for n in sorted(refs.fields)]
         args = [f"self.{n}" for n in sorted(refs.fields)]
         for i in sorted(refs.structs):
             params.append(f"{self.plan.structs[i].name} p{i}")
             args.append(f"self.p{i}")
+        return params, args
+
+    def neighbour_function(self, ps: Pass) -> tuple[list[str], list[str], str]:
+        """The module-level function for one destination particle of a
+        neighbour pass (its source loops that are not pairwise): its
+        parameters, the Runner values to call it with and its source."""
+        refs = _Refs(in_method=False)
+        body = "\n".join(self.neighbour_body(ps, refs))
+        params, args = self.signature(refs)
         if ps.has_loop_all:
             params.append("long* NBRS")
         sig = (f"cdef void _nb_{ps.index}(long d_idx, double t, double dt, "
                f"{', '.join(params)}) noexcept nogil:")
         return params, args, sig + "\n" + body + "\n"
 
+    def pairwise_loops(self, ps: Pass) -> list[SourceLoop]:
+        """The source loops of ``ps`` evaluated once per pair of local
+        particles (none under OpenMP: two threads could add to one particle)."""
+        if self.openmp or ps.kind != "neighbours":
+            return []
+        return [sl for sl in ps.sources if sl.symmetric]
+
+    def per_particle_loops(self, ps: Pass) -> list[SourceLoop]:
+        """The source loops of ``ps`` run from each destination particle."""
+        pairwise = {id(sl) for sl in self.pairwise_loops(ps)}
+        return [sl for sl in ps.sources if id(sl) not in pairwise]
+
+    def symbol_locals(self, symbols: list[PairSymbol], refs: _Refs, dest: str,
+                      pad: str = "    ") -> tuple[list[str], list[str]]:
+        """The declarations of the pair symbols and of the destination
+        particle's values they read (locals ``<prop>i``), and the lines
+        loading those values and ``hi`` for particle ``d_idx``."""
+        dim = self.dim
+        decl = [f"double {s.name}[3]" if s.vector else f"double {s.name}" for s in symbols]
+        dest_values = [s.properties(dim) for s in symbols if s.reads]
+        decl += ["double " + ", ".join(f"{p}i" for p in props) for props in dest_values]
+        field = refs.field
+        load = []
+        for props in dest_values[:1]:  # the coordinates (XIJ's), then h
+            load += [f"{pad}{p}i = {field(_aname(dest, p))}[d_idx]" for p in props]
+        load.append(f"{pad}hi = {field(_aname(dest, 'h'))}[d_idx]")
+        for props in dest_values[1:]:
+            load += [f"{pad}{p}i = {field(_aname(dest, p))}[d_idx]" for p in props]
+        return decl, load
+
+    def zero_unused(self, symbols: list[PairSymbol]) -> list[str]:
+        """The components past ``dim`` of the vector symbols, zeroed once."""
+        return [f"    {s.name}[{k}] = 0.0" for k in range(self.dim, 3)
+                for s in symbols if s.vector]
+
+    def pair_function(self, ps: Pass, sl: SourceLoop) -> tuple[list[str], list[str], str]:
+        """``_pair_<pass>_<source>(d_idx, s_idx, ...)``: one pair from the
+        side of ``d_idx`` through the equations' ``loop`` (the pairs of a
+        pairwise loop that involve a halo or ghost copy, and the self pair),
+        with the pair symbols computed here; the pair has passed the
+        neighbour test. Parameters, Runner values and source, as for
+        :meth:`neighbour_function`."""
+        refs = _Refs(in_method=False)
+        body = self.pair_body(ps, sl, refs)
+        params, args = self.signature(refs)
+        sig = (f"cdef void _pair_{ps.index}_{sl.source}(long d_idx, long s_idx, double t, "
+               f"double dt, {', '.join(params)}) noexcept nogil:")
+        return params, args, sig + "\n" + "\n".join(body) + "\n"
+
+    def pair_body(self, ps: Pass, sl: SourceLoop, refs: _Refs) -> list[str]:
+        """The body of :meth:`pair_function`, referring to fields through ``refs``."""
+        symbols = in_order(sl.symbols | ALWAYS)
+        decl, load = self.symbol_locals(symbols, refs, ps.dest)
+        out = ["    cdef double hi, hj"] + [f"    cdef {d}" for d in decl] + load
+        out += self.zero_unused(symbols)
+        src = self.source_of(sl.source, refs)
+        out.append(f"    hj = {src('h')}")
+        for sym in symbols:
+            out += ["    " + line for line in sym.code(self.dim, src)]
+        return out + ["    " + self.call_args(call, ps.dest, sl.source, refs)
+                      for call in sl.calls]
+
+    def source_of(self, array: str, refs: _Refs) -> Callable[[str], str]:
+        """``source(prop)``: the expression of source particle ``s_idx``'s
+        ``prop`` (what the pair symbols' code reads)."""
+        return lambda prop: f"{refs.field(_aname(array, prop))}[s_idx]"
+
+    def pairwise_function(self, ps: Pass, sl: SourceLoop
+                          ) -> tuple[list[str], list[str], str]:
+        """``_sym_<pass>_<source>(t, dt, ...)``: the pairwise loop over the
+        pairs of the destination array with itself.
+
+        It walks the cells of the grid and, from each particle, the rest of
+        its own cell and half of the neighbouring cells (in 2D the cell to
+        the right and the three above; in 3D 13 of the 26), so that every
+        pair of neighbours is met once. A pair of local particles goes
+        through the equations' ``loop_pair`` (both particles at once); a
+        pair with one halo or ghost copy through ``loop`` from the local
+        particle's side (``_pair_...``); a pair of copies is skipped; the
+        self pair through ``loop``. Each pair of the neighbour test of
+        :mod:`psph.base.nnps` is met, because it is symmetric and the cells
+        are the grid's own (each particle is in the cell it is binned in).
+        """
+        dim = self.dim
+        refs = _Refs(in_method=False)
+        field = refs.field
+        d = ps.dest
+        pair_refs = _Refs(in_method=False)
+        self.pair_body(ps, sl, pair_refs)
+        for name in sorted(pair_refs.fields):
+            field(name)
+        for i in sorted(pair_refs.structs):
+            refs.struct(i)
+        pair_args = ", ".join([*sorted(pair_refs.fields),
+                               *(f"p{i}" for i in sorted(pair_refs.structs))])
+
+        def pair(a: str, b: str) -> str:
+            return f"_pair_{ps.index}_{sl.source}({a}, {b}, t, dt, {pair_args})"
+
+        symbols = in_order(sl.symbols | ALWAYS)
+        decl, load = self.symbol_locals(symbols, refs, d, pad=" " * (4 * (dim + 2)))
+        out = ["    cdef long d_idx, s_idx, ka, k, c, ix, iy, iz, jy, row, ix0, ix1, iy0, "
+               "iy1, nrun, r, nloc",
+               "    cdef long rs[5]", "    cdef long re[5]",
+               "    cdef double hi, hj, hmax"] + [f"    cdef {x}" for x in decl]
+        out += self.zero_unused(symbols)
+        out += [f"    nloc = {field(f'nr_{d}')}", "    iy = 0", "    iz = 0"]
+        n0, n1, n2 = (field(f"g_n{a}") for a in range(3))
+        cs, cp = field(f"cs_{d}"), field(f"cp_{d}")
+        pad = "    "
+        for v, n in [("iz", n2), ("iy", n1), ("ix", n0)][3 - dim:]:
+            out.append(f"{pad}for {v} in range({n}):")
+            pad += "    "
+        row = {1: "0", 2: f"{n0} * iy", 3: f"{n0} * (iy + {n1} * iz)"}[dim]
+        out += [f"{pad}c = ix + {row}",
+                f"{pad}ix0 = ix - 1 if ix > 0 else 0",
+                f"{pad}ix1 = ix + 2 if ix + 2 < {n0} else {n0}"]
+        if dim == 3:
+            out += [f"{pad}iy0 = iy - 1 if iy > 0 else 0",
+                    f"{pad}iy1 = iy + 2 if iy + 2 < {n1} else {n1}"]
+        out += [f"{pad}for ka in range({cs}[c], {cs}[c + 1]):"]
+        pad += "    "
+        out += [f"{pad}d_idx = {cp}[ka]"] + load
+        out += [f"{pad}if d_idx < nloc and not (0.0 >= {field('g_rs2')} * hi * hi):",
+                f"{pad}    {pair('d_idx', 'd_idx')}",
+                f"{pad}# the runs of cells of the half stencil: the rest of this",
+                f"{pad}# cell and the next one in the row, then the rows above",
+                f"{pad}rs[0] = ka + 1",
+                f"{pad}re[0] = {cs}[c - ix + ix1]",
+                f"{pad}nrun = 1"]
+        if dim >= 2:
+            above = f"{n0} * (iy + 1)" if dim == 2 else f"{n0} * (iy + 1 + {n1} * iz)"
+            out += [f"{pad}if iy + 1 < {n1}:",
+                    f"{pad}    row = {above}",
+                    f"{pad}    rs[1] = {cs}[row + ix0]",
+                    f"{pad}    re[1] = {cs}[row + ix1]",
+                    f"{pad}    nrun = 2"]
+        if dim == 3:
+            out += [f"{pad}if iz + 1 < {n2}:",
+                    f"{pad}    for jy in range(iy0, iy1):",
+                    f"{pad}        row = {n0} * (jy + {n1} * (iz + 1))",
+                    f"{pad}        rs[nrun] = {cs}[row + ix0]",
+                    f"{pad}        re[nrun] = {cs}[row + ix1]",
+                    f"{pad}        nrun = nrun + 1"]
+        out += [f"{pad}for r in range(nrun):",
+                f"{pad}    for k in range(rs[r], re[r]):"]
+        pad += "        "
+        src = self.source_of(sl.source, refs)
+        out.append(f"{pad}s_idx = {cp}[k]")
+        wanted = sl.symbols | ALWAYS
+        for sym in PAIR_SYMBOLS:
+            if sym.in_test and sym.name in wanted:
+                out += [pad + line for line in sym.code(dim, src)]
+        out += [f"{pad}hj = {src('h')}",
+                f"{pad}hmax = hi if hi > hj else hj",
+                f"{pad}if R2IJ >= {field('g_rs2')} * hmax * hmax:",
+                f"{pad}    continue",
+                f"{pad}if d_idx < nloc:",
+                f"{pad}    if s_idx < nloc:"]
+        inner = pad + "        "
+        for sym in PAIR_SYMBOLS:
+            if not sym.in_test and sym.name in wanted:
+                out += [inner + line for line in sym.code(dim, src)]
+        out += [inner + self.call_args(call, d, sl.source, refs) for call in sl.pair_calls]
+        out += [f"{pad}    else:",
+                f"{pad}        {pair('d_idx', 's_idx')}",
+                f"{pad}elif s_idx < nloc:",
+                f"{pad}    {pair('s_idx', 'd_idx')}"]
+        params, args = self.signature(refs)
+        sig = (f"cdef void _sym_{ps.index}_{sl.source}(double t, double dt, "
+               f"{', '.join(params)}) noexcept nogil:")
+        return params, args, sig + "\n" + "\n".join(out) + "\n"
+
     def neighbour_body(self, ps: Pass, refs: _Refs) -> list[str]:
         """The body of a neighbour function (4-space indented), referring to
         fields through ``refs``."""
         dim = self.dim
-        symbols = in_order(set().union(*(sl.symbols for sl in ps.sources)) | ALWAYS)
+        sources = self.per_particle_loops(ps)
+        symbols = in_order(set().union(*(sl.symbols for sl in sources)) | ALWAYS)
         decl = ["long s_idx, k, c, ix, iy, iz, cx, cy, cz, ix0, ix1, iy0, iy1, iz0, iz1",
                 "double hi, hj, hmax"]
         if ps.has_loop_all:
             decl.append("long N_NBRS, k_nbr")
-        decl += [f"double {s.name}[3]" if s.vector else f"double {s.name}" for s in symbols]
-        # The destination's values of what the symbols read: locals <prop>i.
-        dest_values = [s.properties(dim) for s in symbols if s.reads]
-        decl += ["double " + ", ".join(f"{p}i" for p in props) for props in dest_values]
-        out = [f"    cdef {d}" for d in decl]
-        d = ps.dest
+        sym_decl, load = self.symbol_locals(symbols, refs, ps.dest)
+        out = [f"    cdef {d}" for d in decl + sym_decl] + load
+        out += self.zero_unused(symbols)
         field = refs.field
-        for props in dest_values[:1]:  # the coordinates (XIJ's), then h
-            out += [f"    {p}i = {field(_aname(d, p))}[d_idx]" for p in props]
-        out.append(f"    hi = {field(_aname(d, 'h'))}[d_idx]")
-        for props in dest_values[1:]:
-            out += [f"    {p}i = {field(_aname(d, p))}[d_idx]" for p in props]
-        for k in range(dim, 3):
-            out += [f"    {s.name}[{k}] = 0.0" for s in symbols if s.vector]
         # The cell of the destination particle, clamped to the grid.
         for axis, (c, cc) in enumerate(zip(("x", "y", "z")[:dim], ("cx", "cy", "cz"))):
             out += [f"    {cc} = <long>floor(({c}i - {field(f'g_o{axis}')}) * "
@@ -373,7 +558,7 @@ class CythonWriter:
                     f"    if {cc} < 0:", f"        {cc} = 0",
                     f"    if {cc} >= {field(f'g_n{axis}')}:",
                     f"        {cc} = {field(f'g_n{axis}')} - 1"]
-        for sl in ps.sources:
+        for sl in sources:
             out += self.source_loop(ps, sl, refs)
         return out + [""]
 
@@ -452,8 +637,13 @@ class CythonWriter:
         parts += [f.source() for f in self.plan.functions]
         parts.append("\n".join(self.restrict_types()))
         parts.append("# ---- neighbour loops, one destination particle each")
-        parts += [self.neighbour_function(ps)[2] for ps in self.plan.passes
-                  if ps.kind == "neighbours"]
+        for ps in self.plan.passes:
+            if ps.kind != "neighbours":
+                continue
+            for sl in self.pairwise_loops(ps):
+                parts += [self.pair_function(ps, sl)[2], self.pairwise_function(ps, sl)[2]]
+            if self.per_particle_loops(ps):
+                parts.append(self.neighbour_function(ps)[2])
         parts.append("\n".join(self.pointer_helpers()))
         parts.append("\n".join(self.runner()))
         return "\n".join(parts) + "\n"

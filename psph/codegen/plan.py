@@ -77,6 +77,20 @@ class SourceLoop:
     calls: list[Call]
     symbols: set[str]
     loop_all: list[Call] = field(default_factory=list)
+    #: the ``loop_pair`` methods, one per call of ``calls`` (in the same
+    #: order), when the source is the destination array and every equation
+    #: of the loop has one (see :func:`_symmetry`)
+    pair_calls: list[Call] = field(default_factory=list)
+    #: why the loop is not evaluated once per pair ("" when it is, or when
+    #: no equation of it has a ``loop_pair``)
+    not_symmetric: str = ""
+
+    @property
+    def symmetric(self) -> bool:
+        """True when each pair of local particles is evaluated once, by the
+        ``loop_pair`` methods (halo and ghost copies still go through
+        ``loop``, from the local particle's side)."""
+        return bool(self.pair_calls) and not self.not_symmetric
 
 
 @dataclass
@@ -194,13 +208,16 @@ def _describe_pass(p: Pass, objects: list[Any]) -> str:
         s += f" [{names(p.calls)}]"
     for sl in p.sources:
         all_ = f" loop_all [{names(sl.loop_all)}]" if sl.loop_all else ""
-        s += f" <- {sl.source!r}{all_} [{names(sl.calls)}] symbols {sorted(sl.symbols)}"
+        pair = " pairwise" if sl.symmetric else \
+            f" (not pairwise: {sl.not_symmetric})" if sl.not_symmetric else ""
+        s += (f" <- {sl.source!r}{all_} [{names(sl.calls)}]{pair} "
+              f"symbols {sorted(sl.symbols)}")
     return s
 
 
 class _Builder:
     def __init__(self, particles: Sequence[ParticleArray], kernel: Any, dim: int,
-                 add_properties: bool):
+                 add_properties: bool, symmetric: bool = True):
         self.arrays = {pa.name: pa for pa in particles}
         if len(self.arrays) != len(particles):
             raise ValueError("particle arrays must have distinct names")
@@ -212,6 +229,7 @@ class _Builder:
         if dim not in (1, 2, 3):
             raise ValueError(f"dim must be 1, 2 or 3, got {dim!r}")
         self.add_properties = add_properties
+        self.symmetric = symmetric
         self.props: dict[str, dict[str, str]] = {n: {} for n in self.arrays}
         self.constants: dict[str, dict[str, str]] = {n: {} for n in self.arrays}
         self.objects: list[Any] = []
@@ -464,13 +482,27 @@ class _Builder:
                     sl = src_loops.setdefault(s, SourceLoop(s, [], set()))
                     sl.calls.append(call)
                     sl.symbols |= expand_symbols(args)
+                    if s == dest and self.symmetric and _has(eq, "loop_pair"):
+                        pair = self.translate(idx, "loop_pair", dest, s, f"_{s}")
+                        _check_pair_method(eq, call, pair)
+                        sl.pair_calls.append(pair)
+                        sl.symbols |= expand_symbols(method_arguments(eq.loop_pair))
             for idx, eq in eqs:
                 if _has(eq, "post_loop"):
                     post.calls.append(self.translate(idx, "post_loop", dest, None, ""))
                 if _has(eq, "reduce"):
                     reducers.append(idx)
+            for _, eq in eqs:
+                if _has(eq, "loop_pair") and not callable(getattr(eq, "loop", None)):
+                    raise CodeGenerationError(
+                        f"{eq.__class__.__name__} has loop_pair but no loop: loop is the "
+                        "reference and the fallback (pairs with halo or ghost copies, "
+                        "real=False groups, OpenMP), so an equation with loop_pair needs "
+                        "both")
             nbr.sources = list(src_loops.values())
             for sl in nbr.sources:
+                if sl.pair_calls:
+                    sl.not_symmetric = _symmetry(sl, nbr, group, self.objects)
                 owner = self.objects[(sl.loop_all + sl.calls)[0].obj_index]
                 if sl.source not in self.source_arrays:
                     self.source_arrays.append(sl.source)
@@ -528,6 +560,88 @@ def _analyse(p: Pass, dim: int) -> None:
         props.update(properties_read(sl.symbols, dim))
     p.copy_reads = set() if p.real else {a[2:] for c in p.all_calls() for a in c.args
                                          if a.startswith("d_") and a != "d_idx"}
+
+
+def _check_pair_method(eq: Any, loop: Call, pair: Call) -> None:
+    """Check that ``eq.loop_pair`` declares a symmetric pair evaluation: it
+    takes both particles and adds to the same properties as ``loop``, on
+    both of them."""
+    owner = eq.__class__.__name__
+    for a in ("d_idx", "s_idx"):
+        if a not in pair.args:
+            raise CodeGenerationError(f"{owner}.loop_pair must take d_idx and s_idx (it "
+                                      "adds the pair's contribution to both particles)")
+    d_writes = {w[2:] for w in pair.func.written if w.startswith("d_")}
+    s_writes = {w[2:] for w in pair.func.written if w.startswith("s_")}
+    for prop in sorted(d_writes ^ s_writes):
+        have, lack = ("d_", "s_") if prop in d_writes else ("s_", "d_")
+        raise CodeGenerationError(
+            f"{owner}.loop_pair writes {have}{prop} but not {lack}{prop}: a pair method "
+            "adds the pair's contribution to both particles (or declare no loop_pair)")
+    loop_writes = {w[2:] for w in loop.func.written if w.startswith("d_")}
+    if d_writes != loop_writes:
+        raise CodeGenerationError(
+            f"{owner}.loop_pair writes {sorted(d_writes)} on each particle but {owner}.loop "
+            f"writes {sorted(loop_writes)}: the pair method must add to the same properties "
+            "as loop")
+
+
+def _accumulated_only(func: Any) -> dict[str, bool]:
+    """Array argument name -> True when the method only ever adds to it
+    (``a[i] += ...`` or ``-=``), so that the order of the additions is all
+    that the order of the pairs changes."""
+    node, _, _ = method_source(func)
+    targets = {id(n.target.value) for n in ast.walk(node)
+               if isinstance(n, ast.AugAssign) and isinstance(n.op, (ast.Add, ast.Sub))
+               and isinstance(n.target, ast.Subscript) and isinstance(n.target.value, ast.Name)}
+    out: dict[str, bool] = {}
+    for n in ast.walk(node):
+        if isinstance(n, ast.Name) and n.id[:2] in ("d_", "s_") and n.id not in ("d_idx",
+                                                                                 "s_idx"):
+            out[n.id] = out.get(n.id, True) and id(n) in targets
+    return out
+
+
+def _symmetry(sl: SourceLoop, p: Pass, group: Group, objects: list[Any]) -> str:
+    """Why the source loop ``sl`` of pass ``p`` (its own destination array)
+    cannot be evaluated once per pair, or "" when it can.
+
+    It can when the group is ``real=True`` (a ``real=False`` group also sums
+    on the copies), there is no ``loop_all``, every equation of the loop has a
+    ``loop_pair``, no ``loop`` writes its source particles, and no equation
+    reads a property another equation of the pass writes, unless both only
+    add to it (the order of the pairs changes what such a read sees)."""
+    if not group.real:
+        return "real=False group"
+    if p.has_loop_all:
+        return "loop_all in the pass"
+    with_pair = {c.obj_index for c in sl.pair_calls}
+    for c in sl.calls:
+        if c.obj_index not in with_pair:
+            return f"{objects[c.obj_index].__class__.__name__} has no loop_pair"
+        if any(w.startswith("s_") for w in c.func.written):
+            return f"{objects[c.obj_index].__class__.__name__}.loop writes its sources"
+    writers: dict[str, set[int]] = {}
+    uses: dict[int, dict[str, bool]] = {}
+    # Calls of this loop name the destination array by s_ too.
+    this_loop = {id(c) for c in sl.calls + sl.pair_calls}
+    for c in p.all_calls() + sl.pair_calls:
+        own = uses.setdefault(c.obj_index, {})
+        prefixes = ("d_", "s_") if id(c) in this_loop else ("d_",)
+        for name, acc in _accumulated_only(getattr(objects[c.obj_index], c.method)).items():
+            if name[:2] in prefixes:
+                own[name[2:]] = own.get(name[2:], True) and acc
+        for w in c.func.written:
+            if w[:2] in prefixes:
+                writers.setdefault(w[2:], set()).add(c.obj_index)
+    for prop, who in writers.items():
+        users = {i for i, u in uses.items() if prop in u}
+        if users - who or len(who) > 1:
+            if not all(uses[i][prop] for i in users):
+                names = sorted({objects[i].__class__.__name__ for i in users})
+                return (f"{' and '.join(names)} share {prop!r} (written by one, read by "
+                        "another)")
+    return ""
 
 
 def _callees_first(helpers: Sequence[Any], owner: str) -> list[Any]:
@@ -635,7 +749,8 @@ def _written(passes: Sequence[Pass], arrays: Mapping[str, ParticleArray]
 
 def build_plan(particles: Sequence[ParticleArray], groups: Sequence[Group], kernel: Any,
                dim: int, steppers: Mapping[str, Any] | None = None,
-               stages: Sequence[str] = (), add_properties: bool = False) -> ModulePlan:
+               stages: Sequence[str] = (), add_properties: bool = False,
+               symmetric: bool = True) -> ModulePlan:
     """Check equations against the arrays and describe the loops to generate.
 
     Parameters
@@ -655,8 +770,12 @@ def build_plan(particles: Sequence[ParticleArray], groups: Sequence[Group], kern
         Names of the stepper methods to compile (``initialize``, ``stage1``...).
     add_properties
         Add missing properties (as zero doubles) instead of raising.
+    symmetric
+        Evaluate the pairs of a destination array with itself once per pair
+        where the equations have ``loop_pair`` (see :class:`SourceLoop`);
+        False always uses ``loop`` from each particle's side.
     """
-    b = _Builder(particles, kernel, dim, add_properties)
+    b = _Builder(particles, kernel, dim, add_properties, symmetric)
     kernel_functions = b.translate_kernel()
     gplans = [b.group_plan(i, g) for i, g in enumerate(groups)]
     stage_passes = b.stage_plan(steppers or {}, stages)

@@ -13,6 +13,17 @@ An SPH equation is a Python class whose methods name the data they use:
     symbols: ``SPH_KERNEL.kernel(xij, rij, h)`` and ``.gradient`` compute
     kernel values), before that source's ``loop`` calls; ``s_idx`` is then
     a local (``s_idx = NBRS[k]``);
+``loop_pair(self, d_idx, s_idx, d_au, s_au, d_m, s_m, DWIJ, ...)``
+    optional, beside ``loop``: one pair of particles of the same array, adding
+    the pair's contribution to both (``d_<prop>`` and ``s_<prop>`` are then
+    the same array). The pair symbols are those of ``loop`` for the pair
+    (``XIJ``, ``VIJ``, ``DWIJ`` point from the source to the destination; the
+    source's are their negatives); it must write the properties ``loop``
+    writes, on both particles. Where the destination is its own source, the
+    group is ``real=True`` and every equation of that source loop has one,
+    each pair of local particles is evaluated once with it, and ``loop``
+    serves the halo and ghost copies, OpenMP and every other case (see
+    :func:`psph.codegen.plan.build_plan`);
 ``post_loop(self, d_idx, ...)``
     once per destination particle after all neighbour loops of the group;
 ``reduce(self, dst, t, dt)``

@@ -470,6 +470,10 @@ class Application:
             help="run loops on OpenMP threads")
         add("--no-openmp", dest="openmp", action="store_false",
             help="run loops on one thread (the default)")
+        add("--no-symmetric-pairs", dest="symmetric_pairs", action="store_false",
+            default=True,
+            help="evaluate every pair of neighbours from both sides with the equations' "
+                 "loop, never once with their loop_pair (to compare the two)")
         add("--kernel", choices=sorted(KERNELS), default=None, help="the SPH kernel")
         ad = p.add_mutually_exclusive_group()
         ad.add_argument("--adaptive-timestep", dest="adaptive_timestep",
@@ -665,13 +669,14 @@ class Application:
             ae = AccelerationEval(self.particles, self.equations, solver.kernel,
                                   dim=solver.dim, steppers=integrator.steppers,
                                   stages=integrator.stage_names(), openmp=o.openmp,
-                                  build=False)
+                                  build=False, symmetric=o.symmetric_pairs)
             if rank == 0:
                 print(ae.print_source())
             from ..parallel.guard import CollectiveExit
             raise CollectiveExit(0)
         solver.parameters = self._parameters()
-        solver.setup(self.particles, self.equations, domain=domain, openmp=o.openmp)
+        solver.setup(self.particles, self.equations, domain=domain, openmp=o.openmp,
+                     symmetric=o.symmetric_pairs)
         if restart_data is not None:
             solver.load_restart_state(restart_data["solver_data"])
             if o.rescale_dt != 1.0:

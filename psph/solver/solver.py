@@ -283,12 +283,14 @@ class Solver:
     def setup(self, particles: Sequence[ParticleArray], equations: Sequence[Any],
               nnps: NeighbourSearch | None = None, kernel: Kernel | None = None,
               fixed_h: bool = True,
-              domain: Any = None, openmp: bool = False, add_properties: bool = False
-              ) -> None:
+              domain: Any = None, openmp: bool = False, add_properties: bool = False,
+              symmetric: bool = True) -> None:
         """Compile the equations and stages and prepare the neighbour search.
 
         ``domain`` is a periodic :class:`psph.base.nnps.DomainManager` (serial
         runs; under MPI the parallel manager handles periodicity).
+        ``symmetric``: evaluate pairs of one array once where the equations
+        have ``loop_pair`` (see :class:`psph.sph.acceleration_eval.AccelerationEval`).
         """
         start = time.perf_counter()
         if kernel is not None:
@@ -312,7 +314,7 @@ class Solver:
         ae = self._integ.setup(self.particles, equations, self.kernel, self.dim, nnps,
                                halo=halo, domain_updater=updater, openmp=openmp,
                                add_properties=add_properties,
-                               compile_hook=self._compile_hook)
+                               compile_hook=self._compile_hook, symmetric=symmetric)
         if pm is not None:
             # Halo copies carry only what the compiled passes read from them.
             pm.set_halo_props(ae.plan.copy_properties)

@@ -71,6 +71,12 @@ class AccelerationEval:
     build
         Compile now (the default); False only plans and writes the source
         (:attr:`plan`, :attr:`source`): call :meth:`build` before running.
+    symmetric
+        Evaluate each pair of local particles of one array once, for both
+        particles, where the equations have ``loop_pair`` (the default);
+        False runs ``loop`` from each particle's side, as with OpenMP
+        (see :func:`psph.codegen.plan.build_plan`). The two agree to
+        round-off: the sums come in a different order.
     """
 
     def __init__(self, particles: Sequence[ParticleArray],
@@ -78,7 +84,8 @@ class AccelerationEval:
                  dim: int | None = None,
                  steppers: Mapping[str, Any] | None = None, stages: Sequence[str] = (),
                  openmp: bool = False, add_properties: bool = False,
-                 compile_hook: Any = None, build: bool = True) -> None:
+                 compile_hook: Any = None, build: bool = True,
+                 symmetric: bool = True) -> None:
         self.particles = list(particles)
         self.arrays = {pa.name: pa for pa in self.particles}
         self.groups = flatten_groups(list(equations)) if equations else []
@@ -94,7 +101,8 @@ class AccelerationEval:
                     set_kernel(kernel)
         self.plan: ModulePlan = build_plan(self.particles, self.groups, kernel, self.dim,
                                            steppers=steppers, stages=stages,
-                                           add_properties=add_properties)
+                                           add_properties=add_properties,
+                                           symmetric=symmetric)
         self.source = write_cython(self.plan, openmp=openmp)
         self.module: Any = None
         self.runner: Any = None

@@ -70,6 +70,12 @@ class ContinuityEquation(Equation):
         vijdotdwij = DWIJ[0] * VIJ[0] + DWIJ[1] * VIJ[1] + DWIJ[2] * VIJ[2]
         d_arho[d_idx] += s_m[s_idx] * vijdotdwij
 
+    def loop_pair(self, d_idx, s_idx, d_arho, s_arho, d_m, s_m, DWIJ, VIJ):
+        # v_ji . grad_j W_ji = v_ij . grad_i W_ij: one product for both.
+        vijdotdwij = DWIJ[0] * VIJ[0] + DWIJ[1] * VIJ[1] + DWIJ[2] * VIJ[2]
+        d_arho[d_idx] += s_m[s_idx] * vijdotdwij
+        s_arho[s_idx] += d_m[d_idx] * vijdotdwij
+
 
 class IsothermalEOS(Equation):
     r"""Isothermal (linear) equation of state.
@@ -223,6 +229,19 @@ class XSPHCorrectionForLeapFrog(Equation):
         d_ax[d_idx] += tmp * VIJ[0]
         d_ay[d_idx] += tmp * VIJ[1]
         d_az[d_idx] += tmp * VIJ[2]
+
+    def loop_pair(self, d_idx, s_idx, d_m, s_m, d_ax, d_ay, d_az, s_ax, s_ay, s_az, WIJ,
+                  RHOIJ1, VIJ):
+        # W and the mean density are symmetric, v_ji = -v_ij (each side's
+        # factor computed as loop computes it, so the sums are loop's).
+        tmpi = -self.eps * s_m[s_idx] * WIJ * RHOIJ1
+        tmpj = -self.eps * d_m[d_idx] * WIJ * RHOIJ1
+        d_ax[d_idx] += tmpi * VIJ[0]
+        d_ay[d_idx] += tmpi * VIJ[1]
+        d_az[d_idx] += tmpi * VIJ[2]
+        s_ax[s_idx] -= tmpj * VIJ[0]
+        s_ay[s_idx] -= tmpj * VIJ[1]
+        s_az[s_idx] -= tmpj * VIJ[2]
 
 
 class XSPHCorrection(XSPHCorrectionForLeapFrog):

@@ -93,12 +93,15 @@ class Integrator:
     def setup(self, particles: Sequence[Any], equations: Sequence[Any], kernel: Kernel,
               dim: int, nnps: NeighbourSearch | None, halo: HaloRefresher | None = None,
               domain_updater: Callable[[], None] | None = None, openmp: bool = False,
-              add_properties: bool = False, compile_hook: Any = None) -> AccelerationEval:
-        """Compile the equations and stages; called by the solver."""
+              add_properties: bool = False, compile_hook: Any = None,
+              symmetric: bool = True) -> AccelerationEval:
+        """Compile the equations and stages; called by the solver (``symmetric``
+        as for :class:`~psph.sph.acceleration_eval.AccelerationEval`)."""
         self.particles = list(particles)
         ae = AccelerationEval(particles, equations, kernel, dim=dim, steppers=self.steppers,
                               stages=self.stage_names(), openmp=openmp,
-                              add_properties=add_properties, compile_hook=compile_hook)
+                              add_properties=add_properties, compile_hook=compile_hook,
+                              symmetric=symmetric)
         if nnps is not None:
             ae.set_nnps(nnps)
         if halo is not None:

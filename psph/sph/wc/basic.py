@@ -304,6 +304,52 @@ class MomentumEquation(Equation):
         d_av[d_idx] += tmp * DWIJ[1]
         d_aw[d_idx] += tmp * DWIJ[2]
 
+    def loop_pair(self, d_idx, s_idx, d_rho, s_rho, d_cs, s_cs, d_p, s_p, d_m, s_m,
+                  d_au, d_av, d_aw, s_au, s_av, s_aw, d_dt_cfl, s_dt_cfl,
+                  VIJ, XIJ, HIJ, R2IJ, RHOIJ1, EPS, DWIJ, WIJ, SPH_KERNEL):
+        # Everything but the masses is symmetric in i and j, and
+        # grad_j W_ji = -grad_i W_ij: the bracket serves both particles.
+        rhoi21 = 1.0 / (d_rho[d_idx] * d_rho[d_idx])
+        rhoj21 = 1.0 / (s_rho[s_idx] * s_rho[s_idx])
+        vijdotxij = VIJ[0] * XIJ[0] + VIJ[1] * XIJ[1] + VIJ[2] * XIJ[2]
+
+        piij = 0.0
+        if vijdotxij < 0.0:
+            cij = 0.5 * (d_cs[d_idx] + s_cs[s_idx])
+            muij = HIJ * vijdotxij / (R2IJ + EPS)
+            piij = (-self.alpha * cij * muij + self.beta * muij * muij) * RHOIJ1
+
+        if R2IJ > 1e-12:
+            hvx = fabs(HIJ * vijdotxij)
+            r2eta = R2IJ + EPS
+            if (hvx > (d_dt_cfl[d_idx] - self.c0) * r2eta
+                    or hvx > (s_dt_cfl[s_idx] - self.c0) * r2eta):
+                cfl = self.c0 + hvx / r2eta
+                if cfl > d_dt_cfl[d_idx]:
+                    d_dt_cfl[d_idx] = cfl
+                if cfl > s_dt_cfl[s_idx]:
+                    s_dt_cfl[s_idx] = cfl
+
+        tensile = 0.0
+        if self.tensile_correction:
+            pri = d_p[d_idx] * rhoi21
+            prj = s_p[s_idx] * rhoj21
+            ri = 0.01 * pri if d_p[d_idx] > 0.0 else 0.2 * fabs(pri)
+            rj = 0.01 * prj if s_p[s_idx] > 0.0 else 0.2 * fabs(prj)
+            fij = WIJ / SPH_KERNEL.kernel(XIJ, self.deltap * HIJ, HIJ)
+            fij2 = fij * fij
+            tensile = (ri + rj) * fij2 * fij2
+
+        bracket = d_p[d_idx] * rhoi21 + s_p[s_idx] * rhoj21 + tensile + piij
+        tmpi = -s_m[s_idx] * bracket
+        tmpj = d_m[d_idx] * bracket
+        d_au[d_idx] += tmpi * DWIJ[0]
+        d_av[d_idx] += tmpi * DWIJ[1]
+        d_aw[d_idx] += tmpi * DWIJ[2]
+        s_au[s_idx] += tmpj * DWIJ[0]
+        s_av[s_idx] += tmpj * DWIJ[1]
+        s_aw[s_idx] += tmpj * DWIJ[2]
+
     def post_loop(self, d_idx, d_au, d_av, d_aw, d_dt_force):
         d_au[d_idx] += self.gx
         d_av[d_idx] += self.gy

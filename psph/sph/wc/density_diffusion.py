@@ -93,6 +93,16 @@ class DensityDiffusion(Equation):
         d_arho[d_idx] += (2.0 * self.delta * HIJ * self.c0 * (d_rho[d_idx] - s_rho[s_idx])
                           * xijdotdwij * s_m[s_idx] / (s_rho[s_idx] * (R2IJ + EPS)))
 
+    def loop_pair(self, d_idx, s_idx, d_arho, s_arho, d_m, s_m, d_rho, s_rho, DWIJ, XIJ,
+                  R2IJ, HIJ, EPS):
+        # psi_ji . grad_j W_ji = -psi_ij . grad_i W_ij. Each side's term is
+        # computed as loop computes it (sharing one division would differ from
+        # loop by round-off).
+        xijdotdwij = XIJ[0] * DWIJ[0] + XIJ[1] * DWIJ[1] + XIJ[2] * DWIJ[2]
+        common = 2.0 * self.delta * HIJ * self.c0 * (d_rho[d_idx] - s_rho[s_idx]) * xijdotdwij
+        d_arho[d_idx] += common * s_m[s_idx] / (s_rho[s_idx] * (R2IJ + EPS))
+        s_arho[s_idx] -= common * d_m[d_idx] / (d_rho[d_idx] * (R2IJ + EPS))
+
 
 class DensityDiffusionFourtakas(Equation):
     r"""Density diffusion with the hydrostatic correction of Fourtakas et al.

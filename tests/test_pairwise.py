@@ -1,0 +1,202 @@
+"""Pairwise (symmetric) evaluation: ``loop_pair`` in the plan and the Cython writer.
+
+A destination/source loop of one array with itself whose equations all have
+``loop_pair`` is evaluated once per pair of local particles
+(:mod:`psph.codegen.plan`, :mod:`psph.codegen.cython_writer`). The walk over
+half the cells meets each particle's neighbours in the order of the full
+stencil (the cells before it add to it as they reach it), so the sums come in
+the same order; the dam break's equations compute each side's term with
+``loop``'s arithmetic, so for them the two paths agree bit for bit. In general
+(a ``loop_pair`` with other arithmetic, or a particle whose cell the per-particle
+walk rounds differently on a cell boundary) they agree to round-off, so the
+checks against NumPy are to 1e-12 relative, not bitwise.
+"""
+
+import equations_for_tests as E
+import numpy as np
+import pytest
+from sph_reference import (
+    assert_close,
+    make_scene,
+    ref_continuity,
+    ref_density_diffusion,
+    ref_momentum,
+    ref_xsph,
+    state,
+)
+
+from psph.base.kernels import CubicSpline, WendlandQuintic
+from psph.base.nnps import LinkedListNNPS
+from psph.base.utils import get_particle_array
+from psph.codegen.cython_writer import write_cython
+from psph.codegen.plan import build_plan
+from psph.codegen.translator import CodeGenerationError
+from psph.sph.acceleration_eval import AccelerationEval
+from psph.sph.basic_equations import ContinuityEquation, XSPHCorrection
+from psph.sph.equation import Group
+from psph.sph.wc.basic import MomentumEquation
+from psph.sph.wc.density_diffusion import DensityDiffusion
+
+C0, ALPHA, BETA, DELTA = 20.0, 0.3, 0.2, 0.1
+G = (0.5, -9.81, 0.0)
+KERNEL = WendlandQuintic(dim=2)
+RATES = ("arho", "au", "av", "aw", "ax", "ay", "az", "dt_cfl", "dt_force")
+
+
+def rates():
+    """The dam break's fluid rates (examples/dam_break.py, dynamic walls)."""
+    return [Group([
+        ContinuityEquation("fluid", ["fluid", "boundary"]),
+        DensityDiffusion("fluid", ["fluid"], c0=C0, delta=DELTA),
+        MomentumEquation("fluid", ["fluid", "boundary"], c0=C0, alpha=ALPHA, beta=BETA,
+                         gx=G[0], gy=G[1]),
+        XSPHCorrection("fluid", ["fluid"], eps=0.5),
+    ])]
+
+
+def evaluate(arrays, symmetric):
+    ae = AccelerationEval(arrays, rates(), KERNEL, symmetric=symmetric)
+    ae.set_nnps(LinkedListNNPS(2, arrays, radius_scale=KERNEL.radius_scale))
+    ae.compute(0.0, 1e-4)
+    return ae
+
+
+def reference(f0, b0):
+    out = ref_continuity(f0, [f0, b0], KERNEL, 2)
+    nr = int(f0["_nreal"])
+    out["arho"][:nr] += ref_density_diffusion(f0, [f0], KERNEL, 2, C0, DELTA)
+    out.update(ref_momentum(f0, [f0, b0], KERNEL, 2, C0, alpha=ALPHA, beta=BETA, g=G))
+    out.update(ref_xsph(f0, [f0], KERNEL, 2))
+    return out
+
+
+@pytest.fixture(scope="module")
+def both_ways():
+    """The random scene (5 fluid particles are halo copies) evaluated
+    pairwise and per particle, and its state before."""
+    out = {}
+    for symmetric in (True, False):
+        fluid, boundary = make_scene(2, seed=7, rho0=1000.0, c0=C0)
+        before = state(fluid), state(boundary)
+        ae = evaluate([fluid, boundary], symmetric)
+        out[symmetric] = (fluid, ae)
+    return out, before
+
+
+def test_plan_evaluates_the_fluid_pairs_once(both_ways):
+    out, _ = both_ways
+    nbr = [p for p in out[True][1].plan.passes if p.kind == "neighbours"]
+    assert [(sl.source, sl.symmetric) for sl in nbr[0].sources] == [("fluid", True),
+                                                                    ("boundary", False)]
+    assert "pairwise" in out[True][1].plan.describe()
+    assert "_sym_" in out[True][1].source and "_sym_" not in out[False][1].source
+    assert not any(sl.pair_calls for p in out[False][1].plan.passes for sl in p.sources)
+
+
+def test_pairwise_equals_per_particle_and_numpy(both_ways):
+    out, (f0, b0) = both_ways
+    sym, per = out[True][0], out[False][0]
+    for prop in RATES:  # same order, same per-pair arithmetic: bit for bit
+        np.testing.assert_array_equal(sym.properties[prop], per.properties[prop], prop)
+    ref = reference(f0, b0)
+    for prop in RATES:
+        assert_close(sym.properties[prop], ref[prop], f"fluid.{prop}")
+    nr = sym.num_real_particles
+    assert nr < sym.get_number_of_particles()
+    for prop in RATES:  # the halo copies are not written
+        np.testing.assert_array_equal(sym.properties[prop][nr:], f0[prop][nr:], prop)
+
+
+def cell_boundary_scene():
+    """Fluid on the lines of the neighbour grid (every other particle on a cell
+    boundary, in x and y), two of them halo copies, and one lone particle
+    with no neighbour; an empty boundary."""
+    h = 0.05
+    probe = get_particle_array(name="fluid", x=[0.0], y=[0.0], h=h)
+    nnps = LinkedListNNPS(2, [probe], radius_scale=KERNEL.radius_scale)
+    half = 0.5 * nnps.cell_size  # the grid does not depend on the positions
+    ix, iy = np.meshgrid(np.arange(7), np.arange(6), indexing="ij")
+    x = np.append(ix.ravel() * half, 20 * half)
+    y = np.append(iy.ravel() * half, 9 * half)
+    n = x.size
+    rng = np.random.default_rng(3)
+    fluid = get_particle_array(
+        name="fluid", x=x, y=y, h=h, m=0.01 * (1.0 + 0.1 * rng.random(n)),
+        u=rng.uniform(-1, 1, n), v=rng.uniform(-1, 1, n),
+        rho=1000.0 * (1.0 + 0.01 * rng.random(n)), p=rng.uniform(-100, 100, n),
+        cs=C0 * (1.0 + 0.05 * rng.random(n)),
+        additional_props=["cs", "arho", "ax", "ay", "az", "dt_cfl", "dt_force"])
+    fluid.properties["tag"][[8, 20]] = 1
+    fluid.align_particles()
+    boundary = get_particle_array(name="boundary", additional_props=["cs", "arho"])
+    return fluid, boundary
+
+
+def test_cell_boundaries_and_a_lone_particle(both_ways):
+    fluid, boundary = cell_boundary_scene()
+    f0, b0 = state(fluid), state(boundary)
+    ae = evaluate([fluid, boundary], True)
+    assert ae.module is both_ways[0][True][1].module  # the same compiled module
+    ref = reference(f0, b0)
+    for prop in RATES:
+        assert_close(fluid.properties[prop], ref[prop], f"fluid.{prop}")
+    lone = int(np.flatnonzero(fluid.x == fluid.x.max())[0])
+    assert lone < fluid.num_real_particles
+    assert fluid.arho[lone] == 0.0 and fluid.dt_cfl[lone] == 0.0
+    assert (fluid.au[lone], fluid.av[lone]) == G[:2]
+    fluid2, boundary2 = cell_boundary_scene()
+    evaluate([fluid2, boundary2], False)
+    for prop in RATES:
+        assert_close(fluid.properties[prop], fluid2.properties[prop], f"fluid.{prop}")
+
+
+# -- the plan: when it falls back, and the errors ------------------------------------
+def arrays():
+    rng = np.random.default_rng(0)
+    return [get_particle_array(name=name, x=rng.random(5), y=rng.random(5), h=0.1, m=1.0,
+                               additional_props=["sa", "sb"])
+            for name in ("fluid", "solid")]
+
+
+def sources_of(groups, **kw):
+    plan = build_plan(arrays(), groups, CubicSpline(dim=2), 2, **kw)
+    return plan, {sl.source: sl for p in plan.passes for sl in p.sources}
+
+
+def test_pairwise_only_for_the_array_with_itself_and_real_groups():
+    plan, loops = sources_of([Group([E.PairSum("fluid", ["fluid", "solid"])])])
+    assert loops["fluid"].symmetric and not loops["solid"].pair_calls
+    assert "_sym_" in write_cython(plan)
+    assert "_sym_" not in write_cython(plan, openmp=True)  # threads would race
+    _, loops = sources_of([Group([E.PairSum("fluid", ["fluid"])], real=False)])
+    assert loops["fluid"].not_symmetric == "real=False group"
+    plan, loops = sources_of([Group([E.PairSum("fluid", ["fluid"])])], symmetric=False)
+    assert not loops["fluid"].pair_calls and "_sym_" not in write_cython(plan)
+
+
+def test_an_equation_without_loop_pair_keeps_the_loop_per_particle():
+    _, loops = sources_of([Group([E.PairSum("fluid", ["fluid"]),
+                                  E.SumWA("fluid", ["fluid"])])])
+    assert not loops["fluid"].symmetric
+    assert loops["fluid"].not_symmetric == "SumWA has no loop_pair"
+
+
+def test_a_property_one_equation_writes_and_another_reads_keeps_the_order():
+    _, loops = sources_of([Group([E.PairSum("fluid", ["fluid"]),
+                                  E.PairReadsSa("fluid", ["fluid"])])])
+    assert not loops["fluid"].symmetric
+    assert "'sa'" in loops["fluid"].not_symmetric
+    assert "PairReadsSa" in loops["fluid"].not_symmetric
+
+
+@pytest.mark.parametrize("eq,message", [
+    (E.PairOneSided, "PairOneSided.loop_pair writes d_sa but not s_sa"),
+    (E.PairWritesOther, "PairWritesOther.loop_pair writes ['sb'] on each particle but "
+                        "PairWritesOther.loop writes ['sa']"),
+    (E.PairWithoutLoop, "PairWithoutLoop has loop_pair but no loop"),
+    (E.PairUsesNbrs, "PairUsesNbrs.loop_pair: NBRS is only available in loop_all"),
+])
+def test_a_wrong_pair_method_is_an_error_naming_the_equation(eq, message):
+    with pytest.raises(CodeGenerationError, match=message.replace("[", r"\[")
+                       .replace("]", r"\]")):
+        sources_of([Group([eq("fluid", ["fluid"])])])
