@@ -7,7 +7,9 @@ reference of the same physics (``scripts/dam_break_reference.c``, built with
 psph's compiler flags, checked against psph to round-off first); and, when
 ``--pysph PYTHON`` names an interpreter with PySPH 1.0b2, PySPH's
 ``dam_break_2d.py`` at dx = 0.03 (PySPH's default; its Application takes
-``--dx`` too, so the other spacings run when ``--pysph-all``).
+``--dx`` too, so the other spacings run when ``--pysph-all``). With
+``--per-particle`` psph also runs with ``--no-symmetric-pairs`` (each pair
+of fluid particles evaluated from both sides, not once with ``loop_pair``).
 
 Every code is timed the same way: the process's CPU time and wall time for a
 long run minus a short run, divided by the difference in steps, which
@@ -22,7 +24,7 @@ whole process, 1 step) are measured too.
 Usage::
 
     python scripts/bench_dam_break.py [--steps 2000] [--repeat 3] [--dx 0.03 0.01]
-        [--pysph /work/pysph-venv/bin/python] [--json FILE]
+        [--per-particle] [--pysph /work/pysph-venv/bin/python] [--json FILE]
 """
 
 from __future__ import annotations
@@ -85,12 +87,13 @@ class Code:
                 "particle_steps_per_cpu_s": self.particles / cpu}
 
 
-def psph_code(dx: float, openmp: bool, out: str) -> Code:
+def psph_code(dx: float, openmp: bool, out: str, extra: tuple[str, ...] = ()) -> Code:
     def command(n: int) -> list[str]:
         return ([sys.executable, EXAMPLE, "-d", out, "--no-plot", "-q", "--dx", str(dx),
                  "--disable-output", "--max-steps", str(n)] + reference.PSPH_OPTIONS
-                + (["--openmp"] if openmp else []))
-    return Code(f"psph{' --openmp' if openmp else ''}", psph_particles(dx), command)
+                + (["--openmp"] if openmp else []) + list(extra))
+    return Code(" ".join(["psph", *(["--openmp"] if openmp else []), *extra]),
+                psph_particles(dx), command)
 
 
 def psph_particles(dx: float) -> int:
@@ -156,6 +159,9 @@ def main() -> None:
     p.add_argument("--dx", type=float, nargs="+", default=[0.03, 0.01])
     p.add_argument("--no-openmp", action="store_true", help="skip the OpenMP runs")
     p.add_argument("--no-startup", action="store_true", help="skip the start-up timings")
+    p.add_argument("--per-particle", action="store_true",
+                   help="also time psph with --no-symmetric-pairs (every pair evaluated "
+                        "from both sides, as before pairwise evaluation)")
     p.add_argument("--check-steps", type=int, default=20,
                    help="steps over which psph and the reference are compared first")
     p.add_argument("--pysph", default=os.environ.get("PYSPH_PYTHON"),
@@ -184,6 +190,9 @@ def main() -> None:
                   f"differ by at most {worst:.1e} (relative, over x, y, u, v, rho, p, "
                   f"au, av, arho, wall rho, t){'; bitwise equal' if d['bitwise'] else ''}")
         codes = [psph_code(dx, False, os.path.join(work, "psph"))]
+        if args.per_particle:
+            codes.append(psph_code(dx, False, os.path.join(work, "psph-pp"),
+                                   ("--no-symmetric-pairs",)))
         if not args.no_openmp:
             codes.append(psph_code(dx, True, os.path.join(work, "psph-omp")))
         codes.append(reference_code(dx, exe, work))

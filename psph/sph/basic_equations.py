@@ -26,6 +26,7 @@ from __future__ import annotations
 from typing import Sequence, Union
 
 from .equation import Equation
+from .pair_helpers import monaghan_pi
 
 __all__ = [
     "SummationDensity", "ContinuityEquation", "IsothermalEOS", "BodyForce",
@@ -182,14 +183,14 @@ class MonaghanArtificialViscosity(Equation):
         d_av[d_idx] = 0.0
         d_aw[d_idx] = 0.0
 
+    def _get_helpers_(self):
+        return [monaghan_pi]
+
     def loop(self, d_idx, s_idx, d_cs, d_au, d_av, d_aw, s_m, s_cs,
              VIJ, XIJ, HIJ, R2IJ, RHOIJ1, EPS, DWIJ):
         vijdotxij = VIJ[0] * XIJ[0] + VIJ[1] * XIJ[1] + VIJ[2] * XIJ[2]
-        piij = 0.0
-        if vijdotxij < 0.0:
-            cij = 0.5 * (d_cs[d_idx] + s_cs[s_idx])
-            muij = HIJ * vijdotxij / (R2IJ + EPS)
-            piij = (-self.alpha * cij * muij + self.beta * muij * muij) * RHOIJ1
+        piij = monaghan_pi(vijdotxij, 0.5 * (d_cs[d_idx] + s_cs[s_idx]), HIJ, R2IJ, EPS,
+                           self.alpha, self.beta, RHOIJ1)
         tmp = -s_m[s_idx] * piij
         d_au[d_idx] += tmp * DWIJ[0]
         d_av[d_idx] += tmp * DWIJ[1]

@@ -40,6 +40,7 @@ from math import fabs, nan, pow
 from typing import Any, Sequence, Union
 
 from ..equation import Equation
+from ..pair_helpers import monaghan_pi, tensile_term
 
 __all__ = [
     "TaitEOS", "TaitEOSHGCorrection", "MomentumEquation", "UpdateSmoothingLengthFerrari",
@@ -259,6 +260,9 @@ class MomentumEquation(Equation):
                 "deltap=kernel.get_deltap()")
         return super().parameters()
 
+    def _get_helpers_(self):
+        return [monaghan_pi, tensile_term]
+
     def initialize(self, d_idx, d_au, d_av, d_aw, d_dt_cfl):
         d_au[d_idx] = 0.0
         d_av[d_idx] = 0.0
@@ -271,12 +275,8 @@ class MomentumEquation(Equation):
         rhoi21 = 1.0 / (d_rho[d_idx] * d_rho[d_idx])
         rhoj21 = 1.0 / (s_rho[s_idx] * s_rho[s_idx])
         vijdotxij = VIJ[0] * XIJ[0] + VIJ[1] * XIJ[1] + VIJ[2] * XIJ[2]
-
-        piij = 0.0
-        if vijdotxij < 0.0:
-            cij = 0.5 * (d_cs[d_idx] + s_cs[s_idx])
-            muij = HIJ * vijdotxij / (R2IJ + EPS)
-            piij = (-self.alpha * cij * muij + self.beta * muij * muij) * RHOIJ1
+        piij = monaghan_pi(vijdotxij, 0.5 * (d_cs[d_idx] + s_cs[s_idx]), HIJ, R2IJ, EPS,
+                           self.alpha, self.beta, RHOIJ1)
 
         # The CFL speed of this pair (the self pair has no direction):
         # c0 + |h v.x| / (r^2 + eta^2), divided out only when it beats the
@@ -291,13 +291,9 @@ class MomentumEquation(Equation):
 
         tensile = 0.0
         if self.tensile_correction:
-            pri = d_p[d_idx] * rhoi21
-            prj = s_p[s_idx] * rhoj21
-            ri = 0.01 * pri if d_p[d_idx] > 0.0 else 0.2 * fabs(pri)
-            rj = 0.01 * prj if s_p[s_idx] > 0.0 else 0.2 * fabs(prj)
             fij = WIJ / SPH_KERNEL.kernel(XIJ, self.deltap * HIJ, HIJ)
-            fij2 = fij * fij
-            tensile = (ri + rj) * fij2 * fij2
+            tensile = tensile_term(d_p[d_idx], d_p[d_idx] * rhoi21, s_p[s_idx],
+                                   s_p[s_idx] * rhoj21, fij)
 
         tmp = -s_m[s_idx] * (d_p[d_idx] * rhoi21 + s_p[s_idx] * rhoj21 + tensile + piij)
         d_au[d_idx] += tmp * DWIJ[0]
@@ -312,12 +308,8 @@ class MomentumEquation(Equation):
         rhoi21 = 1.0 / (d_rho[d_idx] * d_rho[d_idx])
         rhoj21 = 1.0 / (s_rho[s_idx] * s_rho[s_idx])
         vijdotxij = VIJ[0] * XIJ[0] + VIJ[1] * XIJ[1] + VIJ[2] * XIJ[2]
-
-        piij = 0.0
-        if vijdotxij < 0.0:
-            cij = 0.5 * (d_cs[d_idx] + s_cs[s_idx])
-            muij = HIJ * vijdotxij / (R2IJ + EPS)
-            piij = (-self.alpha * cij * muij + self.beta * muij * muij) * RHOIJ1
+        piij = monaghan_pi(vijdotxij, 0.5 * (d_cs[d_idx] + s_cs[s_idx]), HIJ, R2IJ, EPS,
+                           self.alpha, self.beta, RHOIJ1)
 
         if R2IJ > 1e-12:
             hvx = fabs(HIJ * vijdotxij)
@@ -332,13 +324,9 @@ class MomentumEquation(Equation):
 
         tensile = 0.0
         if self.tensile_correction:
-            pri = d_p[d_idx] * rhoi21
-            prj = s_p[s_idx] * rhoj21
-            ri = 0.01 * pri if d_p[d_idx] > 0.0 else 0.2 * fabs(pri)
-            rj = 0.01 * prj if s_p[s_idx] > 0.0 else 0.2 * fabs(prj)
             fij = WIJ / SPH_KERNEL.kernel(XIJ, self.deltap * HIJ, HIJ)
-            fij2 = fij * fij
-            tensile = (ri + rj) * fij2 * fij2
+            tensile = tensile_term(d_p[d_idx], d_p[d_idx] * rhoi21, s_p[s_idx],
+                                   s_p[s_idx] * rhoj21, fij)
 
         bracket = d_p[d_idx] * rhoi21 + s_p[s_idx] * rhoj21 + tensile + piij
         tmpi = -s_m[s_idx] * bracket
