@@ -349,7 +349,7 @@ class PairSum(Equation):
 
 
 class PairReadsSa(Equation):
-    """Reads ``sa`` (which :class:`PairSum` adds to) and writes ``sb``."""
+    """Reads its own ``sa`` (which :class:`PairSum` adds to) and writes ``sb``."""
 
     def loop(self, d_idx, s_idx, d_sb, d_sa, WIJ):
         d_sb[d_idx] += d_sa[d_idx] * WIJ
@@ -357,6 +357,17 @@ class PairReadsSa(Equation):
     def loop_pair(self, d_idx, s_idx, d_sb, s_sb, d_sa, s_sa, WIJ):
         d_sb[d_idx] += d_sa[d_idx] * WIJ
         s_sb[s_idx] += s_sa[s_idx] * WIJ
+
+
+class PairReadsNeighbourSa(Equation):
+    """Reads the neighbour's ``sa`` (which :class:`PairSum` adds to)."""
+
+    def loop(self, d_idx, s_idx, d_sb, s_sa, WIJ):
+        d_sb[d_idx] += s_sa[s_idx] * WIJ
+
+    def loop_pair(self, d_idx, s_idx, d_sb, s_sb, d_sa, s_sa, WIJ):
+        d_sb[d_idx] += s_sa[s_idx] * WIJ
+        s_sb[s_idx] += d_sa[d_idx] * WIJ
 
 
 class PairOneSided(Equation):

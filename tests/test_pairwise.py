@@ -12,6 +12,8 @@ walk rounds differently on a cell boundary) they agree to round-off, so the
 checks against NumPy are to 1e-12 relative, not bitwise.
 """
 
+import os
+
 import equations_for_tests as E
 import numpy as np
 import pytest
@@ -37,6 +39,8 @@ from psph.sph.equation import Group
 from psph.sph.wc.basic import MomentumEquation
 from psph.sph.wc.density_diffusion import DensityDiffusion
 
+EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        "examples")
 C0, ALPHA, BETA, DELTA = 20.0, 0.3, 0.2, 0.1
 G = (0.5, -9.81, 0.0)
 KERNEL = WendlandQuintic(dim=2)
@@ -181,12 +185,31 @@ def test_an_equation_without_loop_pair_keeps_the_loop_per_particle():
     assert loops["fluid"].not_symmetric == "SumWA has no loop_pair"
 
 
-def test_a_property_one_equation_writes_and_another_reads_keeps_the_order():
+def test_reading_a_neighbours_sum_keeps_the_loop_per_particle():
+    # A particle's own sums grow in the same order either way, so reading
+    # them is allowed; a neighbour's are partial at another point.
     _, loops = sources_of([Group([E.PairSum("fluid", ["fluid"]),
                                   E.PairReadsSa("fluid", ["fluid"])])])
+    assert loops["fluid"].symmetric
+    _, loops = sources_of([Group([E.PairSum("fluid", ["fluid"]),
+                                  E.PairReadsNeighbourSa("fluid", ["fluid"])])])
     assert not loops["fluid"].symmetric
-    assert "'sa'" in loops["fluid"].not_symmetric
-    assert "PairReadsSa" in loops["fluid"].not_symmetric
+    assert loops["fluid"].not_symmetric.startswith(
+        "PairReadsNeighbourSa.loop reads s_sa, which the pass writes")
+
+
+def test_the_adami_dam_break_fluid_pairs_are_pairwise():
+    # Two momentum equations (fluid <- fluid, fluid <- walls) both keep the
+    # largest dt_cfl: the fluid's pairs still go once each.
+    import sys
+    sys.path.insert(0, EXAMPLES)
+    from dam_break import DamBreak2D
+    app = DamBreak2D()
+    app._parse([])
+    plan = AccelerationEval(app.create_particles(), app.create_equations(), KERNEL,
+                            add_properties=True, build=False).plan
+    loops = [(p.dest, sl.source) for p in plan.passes for sl in p.sources if sl.symmetric]
+    assert loops == [("fluid", "fluid")]
 
 
 @pytest.mark.parametrize("eq,message", [

@@ -501,8 +501,6 @@ class _Builder:
                         "both")
             nbr.sources = list(src_loops.values())
             for sl in nbr.sources:
-                if sl.pair_calls:
-                    sl.not_symmetric = _symmetry(sl, nbr, group, self.objects)
                 owner = self.objects[(sl.loop_all + sl.calls)[0].obj_index]
                 if sl.source not in self.source_arrays:
                     self.source_arrays.append(sl.source)
@@ -522,6 +520,9 @@ class _Builder:
                     passes.append(p)
         for p in passes:
             _analyse(p, self.dim)
+            for sl in p.sources:
+                if sl.pair_calls:
+                    sl.not_symmetric = _symmetry(sl, p, group, self.objects)
         return GroupPlan(group, passes, reducers)
 
     def stage_plan(self, steppers: Mapping[str, Any], stages: Sequence[str]
@@ -586,61 +587,35 @@ def _check_pair_method(eq: Any, loop: Call, pair: Call) -> None:
             "as loop")
 
 
-def _accumulated_only(func: Any) -> dict[str, bool]:
-    """Array argument name -> True when the method only ever adds to it
-    (``a[i] += ...`` or ``-=``), so that the order of the additions is all
-    that the order of the pairs changes."""
-    node, _, _ = method_source(func)
-    targets = {id(n.target.value) for n in ast.walk(node)
-               if isinstance(n, ast.AugAssign) and isinstance(n.op, (ast.Add, ast.Sub))
-               and isinstance(n.target, ast.Subscript) and isinstance(n.target.value, ast.Name)}
-    out: dict[str, bool] = {}
-    for n in ast.walk(node):
-        if isinstance(n, ast.Name) and n.id[:2] in ("d_", "s_") and n.id not in ("d_idx",
-                                                                                 "s_idx"):
-            out[n.id] = out.get(n.id, True) and id(n) in targets
-    return out
-
-
 def _symmetry(sl: SourceLoop, p: Pass, group: Group, objects: list[Any]) -> str:
     """Why the source loop ``sl`` of pass ``p`` (its own destination array)
     cannot be evaluated once per pair, or "" when it can.
 
-    It can when the group is ``real=True`` (a ``real=False`` group also sums
-    on the copies), there is no ``loop_all``, every equation of the loop has a
-    ``loop_pair``, no ``loop`` writes its source particles, and no equation
-    reads a property another equation of the pass writes, unless both only
-    add to it (the order of the pairs changes what such a read sees)."""
+    The pairwise walk adds to each particle in the order of the per-particle
+    one: the particle's pairs come in the order its own walk meets them
+    (see :meth:`psph.codegen.cython_writer.CythonWriter.pairwise_function`),
+    and the pass's other source loops run after them. So what a particle
+    reads of its own properties is what it read before. What a pair reads of
+    the *other* particle is not: that one's sums are partial at a different
+    point. So the loop can be pairwise when the group is ``real=True`` (a
+    ``real=False`` group also sums on the copies), there is no ``loop_all``,
+    every equation of the loop has a ``loop_pair``, and no ``loop`` writes
+    its source particles or reads there a property the pass writes."""
     if not group.real:
         return "real=False group"
     if p.has_loop_all:
         return "loop_all in the pass"
     with_pair = {c.obj_index for c in sl.pair_calls}
     for c in sl.calls:
+        owner = objects[c.obj_index].__class__.__name__
         if c.obj_index not in with_pair:
-            return f"{objects[c.obj_index].__class__.__name__} has no loop_pair"
+            return f"{owner} has no loop_pair"
         if any(w.startswith("s_") for w in c.func.written):
-            return f"{objects[c.obj_index].__class__.__name__}.loop writes its sources"
-    writers: dict[str, set[int]] = {}
-    uses: dict[int, dict[str, bool]] = {}
-    # Calls of this loop name the destination array by s_ too.
-    this_loop = {id(c) for c in sl.calls + sl.pair_calls}
-    for c in p.all_calls() + sl.pair_calls:
-        own = uses.setdefault(c.obj_index, {})
-        prefixes = ("d_", "s_") if id(c) in this_loop else ("d_",)
-        for name, acc in _accumulated_only(getattr(objects[c.obj_index], c.method)).items():
-            if name[:2] in prefixes:
-                own[name[2:]] = own.get(name[2:], True) and acc
-        for w in c.func.written:
-            if w[:2] in prefixes:
-                writers.setdefault(w[2:], set()).add(c.obj_index)
-    for prop, who in writers.items():
-        users = {i for i, u in uses.items() if prop in u}
-        if users - who or len(who) > 1:
-            if not all(uses[i][prop] for i in users):
-                names = sorted({objects[i].__class__.__name__ for i in users})
-                return (f"{' and '.join(names)} share {prop!r} (written by one, read by "
-                        "another)")
+            return f"{owner}.loop writes its sources"
+        partial = sorted(a for a in c.args if a.startswith("s_") and a[2:] in p.writes)
+        if partial:
+            return (f"{owner}.loop reads {', '.join(partial)}, which the pass writes (a "
+                    "neighbour's sum would be read part-way at another point)")
     return ""
 
 
