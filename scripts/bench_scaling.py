@@ -13,6 +13,13 @@ Usage::
 
     python scripts/bench_scaling.py [--dx 0.03 0.015 0.0075 0.005 0.0033]
         [--scene examples/dam_break_3d.py --dx ...] [--reorder-freq N] [--json FILE]
+    python scripts/bench_scaling.py --scene examples/taylor_green.py \
+        --size-option=--nx --dx 63 200 632
+
+A scene whose size is set by another option (the periodic Taylor-Green
+vortex's ``--nx``: all fluid, the same neighbours per particle at every
+size, so the column shows the code alone) takes ``--size-option``; the
+values are still given with ``--dx``.
 """
 
 from __future__ import annotations
@@ -32,16 +39,17 @@ from profile_dam_break import ROOT, load_scene, neighbour_loops  # noqa: E402
 
 
 def measure(cls: type, dx: float, particle_steps: float, min_steps: int, warmup: int,
-            extra: list[str]) -> tuple[int, int, float, int]:
+            extra: list[str], size_option: str = "--dx") -> tuple[int, int, float, int]:
     """(particles, steps, CPU seconds per step, neighbour pairs per
     evaluation) for one size."""
     app = cls()
     out = tempfile.mkdtemp(prefix="psph-scaling-")
-    app.setup(["--dx", str(dx), "--disable-output", "--no-plot", "-q", "-d", out,
+    app.setup([size_option, f"{dx:g}", "--disable-output", "--no-plot", "-q", "-d", out,
                "--max-steps", str(warmup)] + extra)
     solver = app.solver
     solver.solve()
-    n = sum(pa.get_number_of_particles() for pa in solver.particles)
+    # Real particles only: periodic ghost copies are not particles of the scene.
+    n = sum(pa.num_real_particles for pa in solver.particles)
     steps = max(min_steps, int(particle_steps / n))
     solver.max_steps = solver.iteration + steps
     start = time.process_time()
@@ -56,7 +64,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scene", default=os.path.join(ROOT, "examples", "dam_break.py"))
     ap.add_argument("--dx", type=float, nargs="+",
-                    default=[0.03, 0.015, 0.0075, 0.005, 0.0033, 0.0023])
+                    default=[0.03, 0.015, 0.0075, 0.005, 0.0033, 0.0023],
+                    help="the sizes (values of --size-option)")
+    ap.add_argument("--size-option", default="--dx",
+                    help="the scene's option that sets its size, e.g. --size-option=--nx "
+                         "(default --dx)")
     ap.add_argument("--particle-steps", type=float, default=4e6,
                     help="particle-steps timed at each size")
     ap.add_argument("--min-steps", type=int, default=10)
@@ -72,7 +84,8 @@ def main() -> None:
     for _ in range(args.repeat):
         for dx in args.dx:
             n, steps, per_step, pairs = measure(cls, dx, args.particle_steps,
-                                                args.min_steps, args.warmup, args.extra)
+                                                args.min_steps, args.warmup, args.extra,
+                                                args.size_option)
             runs[dx].append(per_step / n)
             pair_runs[dx].append(per_step / pairs)
             sizes[dx] = (n, steps, pairs)
@@ -90,7 +103,8 @@ def main() -> None:
                      "all_ns": [round(1e9 * v, 1) for v in runs[dx]],
                      "vs_smallest": med / base, "ns_per_pair": 1e9 * pmed,
                      "pair_vs_smallest": pmed / pbase})
-        print(f"dx = {dx:<8g} {n:8d} particles {steps:5d} steps: {1e9 * med:7.1f} ns per "
+        print(f"{args.size_option.lstrip('-')} = {dx:<8g} {n:8d} particles {steps:5d} steps: "
+              f"{1e9 * med:7.1f} ns per "
               f"particle-step ({med / base:.2f}x the smallest; runs "
               f"{[round(1e9 * v, 1) for v in runs[dx]]}); {pairs / n:5.1f} pairs per "
               f"particle, {1e9 * pmed:5.1f} ns per pair ({pmed / pbase:.2f}x)")
