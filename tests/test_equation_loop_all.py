@@ -417,3 +417,19 @@ def test_unsupported_uses_name_the_equation_and_method(eq, sources, message):
     fluid, _ = scene()
     with pytest.raises(CodeGenerationError, match=message):
         build_plan([fluid], [Group([eq("fluid", sources)])], KERNEL, DIM)
+
+
+def test_openmp_gives_the_serial_result_bitwise(evaluated):
+    """The same groups (loop_all, helpers, pre callables, real=False groups)
+    with the destinations shared among OpenMP threads: each destination's
+    sums run in the same order, so the result is the serial one, bit for bit."""
+    fluid, _, _, mlim, boundary = evaluated
+    par_fluid, par_boundary = scene()
+    ev = SPHEvaluator([par_fluid, par_boundary], groups(mlim, par_fluid, par_boundary),
+                      dim=DIM, kernel=KERNEL, openmp=True)
+    assert "prange" in ev.acceleration_eval.print_source()
+    ev.evaluate()
+    for serial, par in ((fluid, par_fluid), (boundary, par_boundary)):
+        for prop in serial.properties:
+            np.testing.assert_array_equal(par.properties[prop], serial.properties[prop],
+                                          err_msg=f"{serial.name}.{prop}")
