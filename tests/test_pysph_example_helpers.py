@@ -62,3 +62,18 @@ def test_reference_data():
         assert len(out) == n and all(a.ndim == 1 and a.size > 5 for a in out)
     t, z = db_exp_data.get_koshizuka_oka_data()
     assert np.all(np.diff(t) >= 0) and z[0] >= 1.0  # the surge front moves out from L
+
+
+def test_sloshing_data_tables():
+    from psph.examples import st_exp_data
+
+    for fn, n, size in [(st_exp_data.get_faltinsen_data, 2, 171),
+                        (st_exp_data.get_au_pitch_data, 4, 26),
+                        (st_exp_data.get_bouscasse_data, 2, 87)]:
+        out = fn()
+        assert len(out) == n and all(a.ndim == 1 and a.size >= size for a in out)
+        for t in out[::2]:
+            # time increases along each table (digitised: a few points repeat)
+            assert np.mean(np.diff(t) > 0) > 0.95
+    t, h = st_exp_data.get_faltinsen_data()
+    assert 0.0 < t[0] < t[-1] < 10.0 and np.abs(h).max() < 0.2  # metres, a 1 m tank
