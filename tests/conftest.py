@@ -8,11 +8,13 @@ median), greedily: the longest module first, into the lightest group. Every
 group sees the same collection, so the groups partition the suite exactly.
 
 ``PSPH_RECORD_MODULE_TIMES=<file>`` writes the run's time per module to that
-file (JSON), to refresh ``module_times.json`` after the suite has changed.
+file (JSON; serial runs only, groups in turn), to refresh ``module_times.json``
+after the suite has changed.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import statistics
@@ -81,7 +83,15 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
     out = os.environ.get("PSPH_RECORD_MODULE_TIMES")
+    # The serial groups' times only: an MPI run's would overwrite a module's
+    # serial time with that of its MPI tests.
+    if session.config.getoption("with_mpi", default=False):
+        return
     if out and _times:
-        previous = json.loads(Path(out).read_text()) if Path(out).exists() else {}
-        previous.update({m: round(t, 1) for m, t in _times.items()})
-        Path(out).write_text(json.dumps(dict(sorted(previous.items())), indent=1) + "\n")
+        # Groups (and MPI ranks) end at their own times and update one file:
+        # one at a time.
+        with open(f"{out}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            previous = json.loads(Path(out).read_text()) if Path(out).exists() else {}
+            previous.update({m: round(t, 1) for m, t in _times.items()})
+            Path(out).write_text(json.dumps(dict(sorted(previous.items())), indent=1) + "\n")
