@@ -39,8 +39,12 @@ adaptive step. (Monaghan's tensile correction, ``--tensile-correction``,
 blew up at t = 1.2 s at the default resolution: a particle behind the box
 expanded to a hundredth of the water's density.)
 Walls and the box (``--wall``, default ``dynamic``) are dynamic boundary
-particles with the Hughes & Graham correction (walls never pull), pushing
-by pressure only: the artificial viscosity acts between fluid particles and
+particles with the Hughes & Graham correction (walls never pull: a wall's
+density never falls below rho0, also the density the time step integrates,
+:class:`~psph.sph.integrator_step.WCSPHClampedBoundaryStep`; with
+``--no-clamp`` only the pressure is clamped, the deficit left by water
+moving off a wall accumulates, and fluid particles sink into the box),
+pushing by pressure only: the artificial viscosity acts between fluid particles and
 not against them (``--wall-alpha`` defaults to 0 with them). Against dynamic
 walls it is a no-slip friction of kinematic viscosity nu = alpha h c0 / 10
 (0.043 m^2/s at the default, some 40,000 times water's) that braked the
@@ -84,7 +88,6 @@ Run: ``mpiexec -n 2 python examples/dam_break_3d.py`` (or serially).
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
@@ -101,6 +104,7 @@ from psph.solver.solver import Solver
 from psph.sph.basic_equations import ContinuityEquation, XSPHCorrection
 from psph.sph.equation import Group
 from psph.sph.integrator import PECIntegrator
+from psph.sph.integrator_step import WCSPHClampedBoundaryStep
 from psph.sph.wc.basic import MomentumEquation, TaitEOS, TaitEOSHGCorrection
 from psph.sph.wc.density_diffusion import DensityDiffusion
 from psph.sph.wc.transport_velocity import SetWallVelocity, SolidWallArtificialViscosity
@@ -108,8 +112,8 @@ from psph.sph.wc.transport_velocity import SetWallVelocity, SolidWallArtificialV
 # The walls' properties and the column's density are those of dam_break.py.
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from dam_break import (  # noqa: E402
-    WALLS,
     adami_wcsph_equations,
+    add_wall_options,
     add_wcsph_properties,
     hydrostatic_density,
     wall_steppers,
@@ -303,16 +307,15 @@ class DamBreak3D(Scene):
                                 "box)")
         group.add_argument("--tensile-correction", action="store_true",
                            help="add Monaghan's (2000) tensile correction (dynamic walls)")
-        group.add_argument("--wall", choices=WALLS, default="dynamic",
-                           help="walls and box: the generalised walls of Adami, Hu & Adams "
-                                "(2012) or dynamic boundary particles (Crespo et al. 2007)")
-        group.add_argument("--slip", choices=("free", "no"), default="free",
-                           help="Adami walls with --wall-alpha > 0: free-slip (the "
-                                "viscosity damps only the motion towards a wall) or no-slip "
-                                "ghost velocities (a wall friction)")
-        group.add_argument("--clamp", action=argparse.BooleanOptionalAction, default=True,
-                           help="Adami walls: walls never pull (negative wall pressure set "
-                                "to zero; on by default)")
+        add_wall_options(group, wall="dynamic", slip="free", clamp=True,
+                         slip_help="Adami walls with --wall-alpha > 0: free-slip (the "
+                                   "viscosity damps only the motion towards a wall) or "
+                                   "no-slip ghost velocities (a wall friction)",
+                         clamp_help="walls never pull: Adami walls' negative pressure set "
+                                    "to zero; dynamic walls' density never below rho0, "
+                                    "also the density the time step integrates (without "
+                                    "it, only the pressure is clamped, the density deficit "
+                                    "accumulates and water sinks into the box)")
 
     def consume_user_options(self):
         o = self.options
@@ -372,8 +375,9 @@ class DamBreak3D(Scene):
         vol = np.full(x.size, sx * sy * sz)
         x, y, z = np.concatenate([x, ox]), np.concatenate([y, oy]), np.concatenate([z, oz])
         vol = np.concatenate([vol, np.full(ox.size, bsx * bsy * bsz)])
-        # The walls beside the column start at its hydrostatic density.
-        rho = np.where(x > COLUMN_X[0] - self.dx, self.hydrostatic_density(z), RHO0)
+        # The walls under and beside the column start at its hydrostatic
+        # density; those in front of its face (x < 1.992) at rest density.
+        rho = np.where(x > COLUMN_X[0], self.hydrostatic_density(z), RHO0)
         return x, y, z, rho, vol
 
     def create_particles_share(self, share):
@@ -395,7 +399,13 @@ class DamBreak3D(Scene):
 
     def create_solver(self):
         kernel = WendlandQuintic(dim=3)
-        integrator = PECIntegrator(**wall_steppers(self.options.wall))
+        steppers = wall_steppers(self.options.wall)
+        if self.options.wall == "dynamic" and self.options.clamp:
+            # The Hughes-Graham correction on the walls' integrated density:
+            # otherwise the deficit left by water moving off a wall
+            # accumulates and the wall lets the next water sink into it.
+            steppers["boundary"] = WCSPHClampedBoundaryStep(RHO0)
+        integrator = PECIntegrator(**steppers)
         dt = 0.125 * self.h / self.c0
         m = 1.0
         return Solver(dim=3, integrator=integrator, kernel=kernel, dt=dt, tf=T_END,
@@ -529,9 +539,12 @@ class DamBreak3D(Scene):
             "P1_impact_mean": p1["psph"].get("impact_mean", math.nan),
             "P1_impact_mean_exp": p1["experiment"]["impact_mean"],
         }
-        for name in ("H2", "H3"):
-            goals[f"{name}_rms"] = rms_against(exp["t"], exp[name], t, series[name], T_END) \
-                if t.size else math.nan
+        for name in HEIGHTS:
+            rms = rms_against(exp["t"], exp[name], t, series[name], T_END) if t.size \
+                else math.nan
+            sensors[name]["psph"]["rms"] = rms
+            if name in ("H2", "H3"):
+                goals[f"{name}_rms"] = rms
         s = self.solver
         return {"scene": "dam_break_3d", "dx": self.dx, "hdx": self.options.hdx,
                 "wall": self.options.wall, "c0": self.c0,
@@ -565,6 +578,9 @@ class DamBreak3D(Scene):
                          f"{a.get('mean_2_6', math.nan) * unit:9.3f} "
                          f"{b['mean_2_6'] * unit:9.3f}")
         lines.append("(pressures in kPa, heights in m; arrival: P > 1 kPa, H > 0.02 m)")
+        lines.append("water heights' RMS error against the experiment over 0-6 s: "
+                     + ", ".join(f"{name} {info['sensors'][name]['psph']['rms']:.4f} m"
+                                 for name in HEIGHTS))
         lines.append("the water's leading edge reached "
                      + ", ".join(f"{k} ({x:.3f} m) at {info['front_arrival'][k]:.3f} s"
                                  for k, x in (*zip(HEIGHTS[:3], GAUGE_X[:3]),
