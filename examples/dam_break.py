@@ -242,6 +242,9 @@ def add_wcsph_properties(fluid, boundary, c0: float, wall: str = "dynamic",
         fluid.add_property(prop)
     if wall == "adami":
         add_adami_wall_properties(boundary, tank_width)
+        # the walls' safety net (SolidWallRepulsion): the fluid's wall fraction
+        fluid.add_property("wall_phi")
+        fluid.add_property("wall_gradphi", stride=3)
     else:
         for prop in ("au", "av", "aw"):
             boundary.remove_property(prop)
@@ -307,7 +310,7 @@ def adami_wcsph_equations(c0: float, alpha: float, delta: float,
                           slip: str = "free", shift_hdx: float = 0.0,
                           clamp: bool = False, wall_diffusion: bool = True,
                           gravity: tuple[float, float, float] = (0.0, -G, 0.0),
-                          dim: int = 2) -> list[Group]:
+                          dim: int = 2, repulsion: bool = True) -> list[Group]:
     """WCSPH with the generalised walls of Adami, Hu & Adams (2012): the
     equations of ``WCSPHScheme(wall="adami")`` (:mod:`psph.sph.scheme`).
 
@@ -320,7 +323,9 @@ def adami_wcsph_equations(c0: float, alpha: float, delta: float,
     take from the extrapolated pressure; ``wall_diffusion=False`` leaves
     them out, to show the leaks that causes), the momentum equation
     (viscosity and gravity among the fluid; the walls' pressure force),
-    Monaghan's viscosity against the walls' ghost velocities, XSPH; with
+    Monaghan's viscosity against the walls' ghost velocities, the safety
+    net that pushes back a fluid particle past a wall's face
+    (``SolidWallRepulsion``; ``repulsion=False`` leaves it out), XSPH; with
     ``shift_hdx`` > 0 (the scene's h/dx) Fickian particle shifting on top
     of XSPH (:class:`psph.sph.wc.shift.FickianShiftVelocity`, walls among
     the sources). ``gravity`` and ``dim``: the body force and the dimension
@@ -330,7 +335,7 @@ def adami_wcsph_equations(c0: float, alpha: float, delta: float,
     scheme = WCSPHScheme([fluid], [wall], dim=dim, rho0=RHO0, c0=c0, h0=None, hdx=None,
                          gamma=GAMMA, gx=gx, gy=gy, gz=gz, alpha=alpha, beta=0.0, delta=delta,
                          wall="adami", wall_slip=slip, clamp_wall_pressure=clamp,
-                         wall_diffusion=wall_diffusion)
+                         wall_diffusion=wall_diffusion, wall_repulsion=repulsion)
     groups = scheme.get_equations()
     if shift_hdx > 0:
         groups[-1].equations.append(FickianShiftVelocity(dest=fluid, sources=[fluid, wall],

@@ -99,13 +99,9 @@ from psph.sph.basic_equations import ContinuityEquation, XSPHCorrection
 from psph.sph.equation import Group
 from psph.sph.integrator import PECIntegrator
 from psph.sph.integrator_step import WCSPHBoundaryStep, WCSPHStep
+from psph.sph.scheme import ADAMI_REPULSION_PROPERTIES, ADAMI_WALL_PROPERTIES, WCSPHScheme
 from psph.sph.wc.basic import MomentumEquation, TaitEOS
 from psph.sph.wc.density_diffusion import DensityDiffusion, DensityDiffusionFourtakas
-from psph.sph.wc.transport_velocity import (
-    SetFreeSlipWallVelocity,
-    SolidWallArtificialViscosity,
-    SolidWallPressureBC,
-)
 from psph.tools.geometry import box_wall_normals
 
 START = time.perf_counter()
@@ -262,10 +258,16 @@ class HydrostaticTank(Scene):
             pa.p[:] = self.pressure_of(pa.rho)
             pa.add_output_arrays(["p"])
         if self.options.wall == "adami":
-            for prop in ("wij", "uf", "vf", "wf", "ug", "vg", "wg"):
+            # the scheme's wall (and the fluid's safety-net) properties
+            for prop in ADAMI_WALL_PROPERTIES:
                 boundary.add_property(prop)
             boundary.add_property("normal", stride=3)
             boundary.normal[:] = box_wall_normals(xb, yb, WIDTH).ravel()
+            for spec in ADAMI_REPULSION_PROPERTIES:
+                if isinstance(spec, str):
+                    fluid.add_property(spec)
+                else:
+                    fluid.add_property(spec["name"], stride=spec["stride"])
             for prop in ("arho", "rho0"):  # nothing integrates the walls
                 boundary.remove_property(prop)
         return [fluid, boundary]
@@ -287,45 +289,57 @@ class HydrostaticTank(Scene):
 
     def create_equations(self):
         o = self.options
-        adami = o.wall == "adami"
-        eos = [TaitEOS(dest=name, sources=None, rho0=RHO0, c0=self.c0, gamma=GAMMA)
-               for name in (("fluid",) if adami else ("fluid", "boundary"))]
-        groups = [Group(equations=eos, real=False)]
-        if adami:
-            # The wall's pressure from the fluid's (with the hydrostatic term),
-            # its density from that; free-slip ghost velocities for the
-            # artificial viscosity against the walls.
-            groups[0].equations.append(SetFreeSlipWallVelocity(dest="boundary",
-                                                               sources=["fluid"]))
-            groups.append(Group(equations=[SolidWallPressureBC(
-                dest="boundary", sources=["fluid"], rho0=RHO0, p0=self.B, b=GAMMA, gy=-G)]))
+        if o.wall == "adami":
+            return self.adami_equations()
+        groups = [Group(equations=[TaitEOS(dest=name, sources=None, rho0=RHO0, c0=self.c0,
+                                           gamma=GAMMA) for name in ("fluid", "boundary")],
+                        real=False)]
         rates = [ContinuityEquation(dest="fluid", sources=["fluid", "boundary"])]
-        diff_sources = ["fluid"] if o.no_wall_diffusion else ["fluid", "boundary"]
-        if o.diffusion in ("fourtakas", "fourtakas-local") and o.delta > 0:
-            rates.append(DensityDiffusionFourtakas(
-                dest="fluid", sources=diff_sources, c0=self.c0, rho0=RHO0, delta=o.delta,
-                gamma=GAMMA, gy=-G, local_reference=o.diffusion == "fourtakas-local"))
-        elif o.diffusion == "molteni" and o.delta > 0:
-            rates.append(DensityDiffusion(dest="fluid", sources=diff_sources, c0=self.c0,
-                                          delta=o.delta))
-        if adami:
-            rates += [
-                MomentumEquation(dest="fluid", sources=["fluid"], alpha=o.alpha, beta=0.0,
-                                 gy=-G, c0=self.c0),
-                # The walls' pressure force; their viscosity from the ghost velocities.
-                MomentumEquation(dest="fluid", sources=["boundary"], alpha=0.0, beta=0.0,
-                                 c0=self.c0),
-                SolidWallArtificialViscosity(dest="fluid", sources=["boundary"],
-                                             alpha=o.alpha),
-            ]
-        else:
-            rates += [
-                ContinuityEquation(dest="boundary", sources=["fluid"]),
-                MomentumEquation(dest="fluid", sources=["fluid", "boundary"], alpha=o.alpha,
-                                 beta=0.0, gy=-G, c0=self.c0),
-            ]
-        rates.append(XSPHCorrection(dest="fluid", sources=["fluid"], eps=o.eps))
+        diffusion = self.diffusion_equation()
+        if diffusion is not None:
+            rates.append(diffusion)
+        rates += [
+            ContinuityEquation(dest="boundary", sources=["fluid"]),
+            MomentumEquation(dest="fluid", sources=["fluid", "boundary"], alpha=o.alpha,
+                             beta=0.0, gy=-G, c0=self.c0),
+            XSPHCorrection(dest="fluid", sources=["fluid"], eps=o.eps),
+        ]
         return groups + [Group(equations=rates)]
+
+    def diffusion_equation(self):
+        """The fluid's density diffusion of ``--diffusion`` (None for none or
+        ``--delta 0``), the walls among its sources unless
+        ``--no-wall-diffusion``."""
+        o = self.options
+        sources = ["fluid"] if o.no_wall_diffusion else ["fluid", "boundary"]
+        if o.delta <= 0 or o.diffusion == "none":
+            return None
+        if o.diffusion == "molteni":
+            return DensityDiffusion(dest="fluid", sources=sources, c0=self.c0, delta=o.delta)
+        return DensityDiffusionFourtakas(
+            dest="fluid", sources=sources, c0=self.c0, rho0=RHO0, delta=o.delta, gamma=GAMMA,
+            gy=-G, local_reference=o.diffusion == "fourtakas-local")
+
+    def adami_equations(self):
+        """The generalised walls of ``WCSPHScheme(wall="adami")`` (free-slip
+        ghost velocities, walls that may pull, the scheme's safety net), with
+        this tank's density diffusion in place of the scheme's (Molteni's)
+        and its XSPH coefficient."""
+        o = self.options
+        scheme = WCSPHScheme(["fluid"], ["boundary"], dim=2, rho0=RHO0, c0=self.c0, h0=None,
+                             hdx=None, gamma=GAMMA, gy=-G, alpha=o.alpha, beta=0.0, delta=o.delta,
+                             wall="adami", wall_slip="free", clamp_wall_pressure=False)
+        groups = scheme.get_equations()
+        rates = []
+        for eq in groups[-1].equations:
+            if isinstance(eq, DensityDiffusion):
+                eq = self.diffusion_equation()
+            elif isinstance(eq, XSPHCorrection):
+                eq = XSPHCorrection(dest="fluid", sources=["fluid"], eps=o.eps)
+            if eq is not None:
+                rates.append(eq)
+        groups[-1].equations = rates
+        return groups
 
     # -- diagnostics (collective: every rank calls them) ---------------------------------
     def _fluid(self) -> tuple[np.ndarray, ...]:

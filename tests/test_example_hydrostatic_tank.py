@@ -123,3 +123,26 @@ def test_hydrostatic_tank_rejects_bad_options(tmp_path):
     proc = run_example(tmp_path, "--layers", "0", "--max-steps", "1")
     assert proc.returncode != 0
     assert "--layers" in proc.stderr
+
+
+def test_adami_walls_are_the_schemes_with_the_tanks_diffusion(tmp_path):
+    """``--wall adami`` takes the walls' equations from
+    ``WCSPHScheme(wall="adami")`` (free slip, walls that may pull, the
+    safety net); only the density diffusion (``--diffusion``) and the XSPH
+    coefficient are the tank's."""
+    from psph.sph.scheme import WCSPHScheme
+
+    ht, app = make_app(tmp_path, "--wall", "adami", "--diffusion", "molteni")
+    scheme = WCSPHScheme(["fluid"], ["boundary"], dim=2, rho0=ht.RHO0, c0=app.c0, h0=None,
+                         hdx=None, gamma=ht.GAMMA, gy=-ht.G, alpha=0.25, delta=0.1,
+                         wall="adami", wall_slip="free", clamp_wall_pressure=False)
+
+    def describe(groups):
+        return [(g.real, [(type(e).__name__, e.dest, e.sources, vars(e).get("delta"))
+                          for e in g.equations]) for g in groups]
+
+    assert describe(app.create_equations()) == describe(scheme.get_equations())
+    _, app = make_app(tmp_path, "--wall", "adami")  # Fourtakas's diffusion in its place
+    names = [type(e).__name__ for g in app.create_equations() for e in g.equations]
+    assert "DensityDiffusionFourtakas" in names and "DensityDiffusion" not in names
+    assert "SolidWallRepulsion" in names

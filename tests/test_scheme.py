@@ -268,10 +268,10 @@ def test_solver_setup_succeeds_after_setup_properties(options, tmp_path):
         assert "WCSPHBoundaryStep" not in repr(solver.integrator.steppers)
 
 
-def still_tank(c0=C0, dx=DX, width=2.0, depth=1.0, layers=3):
+def still_tank(c0=C0, dx=DX, width=2.0, depth=1.0, layers=3, above=2):
     """Water ``depth`` deep filling a tank ``width`` wide, at rest in its
     Tait hydrostatic state (sound speed ``c0``, volumes m / rho = dx^2), on
-    ``layers`` wall rows."""
+    ``layers`` wall rows, the side walls ``above`` rows above the water."""
     B = RHO0 * c0 ** 2 / 7.0
     nx, ny = round(width / dx), round(depth / dx)
     i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
@@ -281,7 +281,7 @@ def still_tank(c0=C0, dx=DX, width=2.0, depth=1.0, layers=3):
     # hydrostatic pressure)
     fluid = get_particle_array(name="fluid", x=xf, y=yf, h=HDX * dx, m=rho * dx * dx,
                                rho=rho)
-    ii, jj = np.meshgrid(np.arange(-layers, nx + layers), np.arange(-layers, ny + 2),
+    ii, jj = np.meshgrid(np.arange(-layers, nx + layers), np.arange(-layers, ny + above),
                          indexing="ij")
     wall = ~((ii >= 0) & (ii < nx) & (jj >= 0))
     xb, yb = (ii[wall] + 0.5) * dx, (jj[wall] + 0.5) * dx
@@ -311,6 +311,32 @@ def test_adami_still_tank_keeps_its_wall_pressure(tmp_path):
     assert bed.sum() == 10
     assert abs(error.mean()) < 0.015 and np.sqrt(np.mean(error ** 2)) < 0.015
     assert ((fluid.x > 0) & (fluid.x < 1.0) & (fluid.y > 0)).all()
+    assert np.hypot(fluid.u, fluid.v).max() < 0.01 * c0
+
+
+def test_adami_walls_push_a_particle_that_got_inside_back_out(tmp_path):
+    """Fluid particles one spacing inside a wall (past the left wall at
+    mid-depth and below the bed, each in a hollow of the wall lattice,
+    between its first and second layers) of the still tank above: the
+    walls' pressure term alone does not push them back (without
+    ``SolidWallRepulsion`` they sink deeper, to 1.9 and 2.4 spacings past
+    the face by t = 0.3 s: the fluid behind them pushes, the wall around
+    them is symmetric); the safety net returns them to the tank, and the
+    other particles are not disturbed. The equations of the still tank
+    above: no new compile."""
+    c0 = 10.0 * np.sqrt(-G * 1.0)
+    fluid, boundary = still_tank(c0, width=1.0)
+    xs, ys = np.array([-DX, 0.5]), np.array([0.5, -DX])
+    order = np.argsort(fluid.y)
+    rho = np.interp(ys, fluid.y[order], fluid.rho[order])
+    fluid.append_parray(get_particle_array(name="fluid", x=xs, y=ys, h=fluid.h[0],
+                                           m=rho * DX * DX, rho=rho))
+    s = make_scheme(wall="adami", nu=1e-3, c0=c0, alpha=0.25)
+    run_scheme(s, [fluid, boundary], tmp_path, kernel=QuinticSpline(dim=2), tf=0.3,
+               adaptive_timestep=True, cfl=0.3)
+    x, y = fluid.x, fluid.y
+    assert ((x > 0) & (x < 1.0) & (y > 0)).all()
+    assert x[-2] > 0.5 * DX and y[-1] > 0.5 * DX
     assert np.hypot(fluid.u, fluid.v).max() < 0.01 * c0
 
 
@@ -474,9 +500,13 @@ def test_adami_walls_groups_and_their_density_diffusion():
                 ("MomentumEquation", "fluid", ["fluid"]),
                 ("MomentumEquation", "fluid", ["boundary"]),
                 ("SolidWallArtificialViscosity", "fluid", ["boundary"]),
+                ("SolidWallRepulsion", "fluid", ["boundary"]),
                 ("XSPHCorrection", "fluid", ["fluid"])]),
     ]
     bc, diffusion = groups[1].equations[0], groups[3].equations[1]
+    assert groups[3].equations[5].c0 == C0
+    assert "SolidWallRepulsion" not in str(describe(make_scheme(
+        wall="adami", wall_repulsion=False).get_equations()))
     assert (bc.rho0, bc.p0, bc.b, bc.gy) == (RHO0, RHO0 * C0 ** 2 / 7.0, 7.0, G)
     assert (diffusion.delta, diffusion.c0) == (0.1, C0)
     fluid_only = make_scheme(wall="adami", wall_diffusion=False, clamp_wall_pressure=False,
@@ -514,8 +544,11 @@ def test_adami_walls_groups_and_their_density_diffusion():
     props = {p if isinstance(p, str) else p["name"]
              for p in scheme.scheme_properties("boundary")}
     assert {"wij", "ug", "vg", "wg", "uf", "vf", "wf"} <= props
-    assert "ug" not in {p if isinstance(p, str) else p["name"]
-                        for p in scheme.scheme_properties("fluid")}
+    fluid_props = scheme.scheme_properties("fluid")
+    assert "ug" not in {p if isinstance(p, str) else p["name"] for p in fluid_props}
+    assert "wall_phi" in fluid_props and {"name": "wall_gradphi", "stride": 3} in fluid_props
+    assert "wall_phi" not in make_scheme(wall="adami", wall_repulsion=False
+                                         ).scheme_properties("fluid")
     assert describe(make_scheme(wall="adami", solids=[]).get_equations()) == \
         describe(make_scheme(solids=[]).get_equations())
 

@@ -24,6 +24,7 @@ from tvf_reference import (
     ref_wall_artificial_viscosity,
     ref_wall_no_slip,
     ref_wall_pressure,
+    ref_wall_repulsion,
     ref_wall_velocity,
     relative_error,
 )
@@ -44,6 +45,7 @@ from psph.sph.wc.transport_velocity import (
     SolidWallArtificialViscosity,
     SolidWallNoSlipBC,
     SolidWallPressureBC,
+    SolidWallRepulsion,
     StateEquation,
     SummationDensity,
     VolumeFromMassDensity,
@@ -331,6 +333,44 @@ def test_clamp_wall_pressure(rho0):
     np.testing.assert_array_equal(out["p"], np.where(neg, 0.0, w0["p"]))
     expect = np.where(neg, rho0, w0["rho"]) if rho0 is not None else w0["rho"]
     np.testing.assert_array_equal(out["rho"], expect)
+
+
+def test_solid_wall_repulsion():
+    """The safety net against NumPy: the wall fraction, its gradient, and the
+    push -k c0^2 max(0, phi - phi0) grad phi added to the acceleration (and
+    the time-step record) of the particles beyond the onset only."""
+    fluid, wall = fluid_and_wall(seed=17)
+    rng = np.random.default_rng(17)
+    fluid.add_property("wall_phi")
+    fluid.add_property("wall_gradphi", stride=3)
+    fluid.add_property("dt_force")
+    n = fluid.get_number_of_particles()
+    fluid.au[:], fluid.av[:] = rng.normal(size=n), rng.normal(size=n)
+    fluid.dt_force[:] = -1.0
+    f0, w0 = real_copy(fluid), real_copy(wall)
+    pairs = make_pairs(f0, source=w0)
+    phi, grad, _ = ref_wall_repulsion(f0, w0, pairs, 1.0, 0.0)
+    phi0 = float(np.median(phi[phi > 0]))  # half the particles that see the wall
+    eq = SolidWallRepulsion(dest="fluid", sources=["wall"], c0=3.0, k=0.5, phi0=phi0)
+    evaluate_pair(fluid, wall, eq)
+    out = real_copy(fluid)
+    _, _, acc = ref_wall_repulsion(f0, w0, pairs, 0.5 * 3.0 ** 2, phi0)
+    assert relative_error(out["wall_phi"], phi) < TOL
+    np.testing.assert_allclose(np.array(fluid.wall_gradphi).reshape(-1, 3), grad, rtol=1e-12,
+                               atol=1e-12 * np.abs(grad).max())
+    pushed = phi > phi0
+    assert 10 < pushed.sum() < n - 10
+    assert relative_error(out["au"], f0["au"] + acc[:, 0]) < TOL
+    assert relative_error(out["av"], f0["av"] + acc[:, 1]) < TOL
+    np.testing.assert_allclose(out["dt_force"][pushed],
+                               out["au"][pushed] ** 2 + out["av"][pushed] ** 2, rtol=1e-12)
+    assert np.all(out["dt_force"][~pushed] == -1.0)
+    # it pushes out of the wall (below the fluid): upwards
+    assert np.all(acc[pushed, 1] > 0)
+    with pytest.raises(ValueError, match="SolidWallRepulsion.*phi0 must lie in"):
+        SolidWallRepulsion(dest="fluid", sources=["wall"], c0=1.0, phi0=1.0)
+    with pytest.raises(ValueError, match="SolidWallRepulsion.*c0 must be positive"):
+        SolidWallRepulsion(dest="fluid", sources=["wall"], c0=0.0)
 
 
 # -- the equations of the Adami-Hu-Adams and TVF schemes ------------------------------

@@ -253,3 +253,14 @@ def relative_error(a: np.ndarray, b: np.ndarray) -> float:
     scale = float(np.max(np.abs(b)))
     diff = float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
     return diff / scale if scale > 0 else diff
+
+
+def ref_wall_repulsion(f: dict, w: dict, pr: Pairs, stiffness: float,
+                       phi0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SolidWallRepulsion: the wall fraction phi, its gradient (n, 3) and the
+    acceleration -stiffness max(0, phi - phi0) grad phi (n, 3)."""
+    n = len(f["x"])
+    vol = w["m"][pr.j] / w["rho"][pr.j]
+    phi = pr.sum(vol * pr.WIJ, n)
+    grad = pr.sum(vol[:, None] * pr.DWIJ, n)
+    return phi, grad, -stiffness * np.maximum(phi - phi0, 0.0)[:, None] * grad

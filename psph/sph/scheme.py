@@ -79,6 +79,12 @@ WALL_SLIPS = ("no", "free")
 #: smoothed velocity and the ghost velocity.
 ADAMI_WALL_PROPERTIES = ("wij", "uf", "vf", "wf", "ug", "vg", "wg")
 
+#: What the fluid needs for the generalised walls' safety net
+#: (:class:`psph.sph.wc.transport_velocity.SolidWallRepulsion`): its wall
+#: fraction and that fraction's gradient.
+ADAMI_REPULSION_PROPERTIES: tuple[PropertySpec, ...] = (
+    "wall_phi", {"name": "wall_gradphi", "stride": 3})
+
 
 def _names(owner: str, what: str, names: Any) -> list[str]:
     """``names`` as a list of array names (one name may be given as a string)."""
@@ -521,8 +527,13 @@ class WCSPHScheme(Scheme):
     extrapolated pressure; its ``MomentumEquation`` sums over the fluids,
     followed by ``MomentumEquation(fluid <- solids, c0, alpha = beta = 0)``
     (the walls' pressure force) and, with ``alpha > 0``,
-    ``SolidWallArtificialViscosity(fluid <- solids, alpha)``. Solids get no
-    stepper. The walls belong among the diffusion's sources: next to a wall
+    ``SolidWallArtificialViscosity(fluid <- solids, alpha)`` and, with
+    ``wall_repulsion`` (the default), the safety net
+    ``SolidWallRepulsion(fluid <- solids, c0)``, which pushes back only a
+    fluid particle that has gone past a wall's face (without it slow
+    particles creep through the gaps between the wall particles where the
+    extrapolated pressure falls short; docs/accuracy.md, walls). Solids get
+    no stepper. The walls belong among the diffusion's sources: next to a wall
     a fluid-only sum has a one-sided support and pulls a particle's density
     towards that of the lighter fluid above it, so the particle loses the
     pressure that holds it off the wall and creeps into it
@@ -585,6 +596,11 @@ class WCSPHScheme(Scheme):
     wall_diffusion
         With ``wall="adami"``: the walls are among the density diffusion's
         sources (``False`` leaves them out, to show the leaks that causes).
+    wall_repulsion
+        With ``wall="adami"``: the safety net
+        :class:`~psph.sph.wc.transport_velocity.SolidWallRepulsion` (the
+        fluids then need ``wall_phi`` and the stride-3 ``wall_gradphi``,
+        which :meth:`setup_properties` gives them).
 
     Notes
     -----
@@ -622,8 +638,10 @@ class WCSPHScheme(Scheme):
                  hg_correction: bool = False, update_h: bool = False,
                  delta_sph: bool = False, summation_density: bool = False,
                  wall: str = "dynamic", clamp_wall_pressure: bool = True,
-                 wall_slip: str = "no", wall_diffusion: bool = True) -> None:
+                 wall_slip: str = "no", wall_diffusion: bool = True,
+                 wall_repulsion: bool = True) -> None:
         self.wall = wall
+        self.wall_repulsion = wall_repulsion
         self.clamp_wall_pressure = clamp_wall_pressure
         self.wall_slip = wall_slip
         self.wall_diffusion = wall_diffusion
@@ -769,6 +787,7 @@ class WCSPHScheme(Scheme):
             SetWallVelocity,
             SolidWallArtificialViscosity,
             SolidWallPressureBC,
+            SolidWallRepulsion,
         )
         from .wc.viscosity import LaminarViscosity, LaminarViscosityDeltaSPH
 
@@ -846,6 +865,8 @@ class WCSPHScheme(Scheme):
                 if float(self.alpha) > 0:
                     rates.append(SolidWallArtificialViscosity(
                         dest=name, sources=self.solids, alpha=float(self.alpha)))
+                if self.wall_repulsion:
+                    rates.append(SolidWallRepulsion(dest=name, sources=self.solids, c0=c0))
             if self.delta_sph:
                 rates.append(MomentumEquationDeltaSPH(dest=name, sources=[name], rho0=rho0,
                                                       c0=c0, alpha=float(self.alpha)))
@@ -875,6 +896,8 @@ class WCSPHScheme(Scheme):
         props: list[PropertySpec] = list(get_particle_array_wcsph(name="junk").properties)
         if self.delta_sph:
             props += [{"name": "m_mat", "stride": 9}, {"name": "gradrho", "stride": 3}]
+        if self.wall == "adami" and self.wall_repulsion and name in self.fluids:
+            props += list(ADAMI_REPULSION_PROPERTIES)
         if self.wall == "adami" and name in self.solids:
             props += list(ADAMI_WALL_PROPERTIES)
             if self.wall_slip == "free":

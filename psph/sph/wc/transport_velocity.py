@@ -50,7 +50,9 @@ the fluid (sources: the walls) for the viscous terms. In a time step:
 3. with the momentum equation, the wall among its sources (the pressure
    force), and ``SolidWallNoSlipBC`` (laminar viscosity) or
    ``SolidWallArtificialViscosity`` (Monaghan's) from the walls' ghost
-   velocities ``ug, vg, wg``.
+   velocities ``ug, vg, wg``; after them, optionally, the safety net
+   :class:`SolidWallRepulsion` (it acts only on a fluid particle past a
+   wall's face).
 
 Wall particles need ``p, rho, m, wij, uf, vf, wf, ug, vg, wg`` and their
 own acceleration ``au, av, aw`` (zero for a wall at rest), free-slip walls
@@ -70,7 +72,7 @@ __all__ = [
     "MomentumEquationViscosity", "MomentumEquationArtificialViscosity",
     "MomentumEquationArtificialStress", "SolidWallPressureBC", "SetWallVelocity",
     "SetFreeSlipWallVelocity", "SolidWallNoSlipBC", "SolidWallArtificialViscosity",
-    "ClampWallPressure",
+    "ClampWallPressure", "SolidWallRepulsion",
 ]
 
 Sources = Sequence[str] | str | None
@@ -759,3 +761,98 @@ class ClampWallPressure(Equation):
             d_p[d_idx] = 0.0
             if self.reset_rho > 0.0:
                 d_rho[d_idx] = self.rho0
+
+
+#: The wall fraction beyond which :class:`SolidWallRepulsion` pushes: that of
+#: a particle a quarter of a spacing past a flat wall's face, half-way to the
+#: first layer of wall particles (the fraction is 1/2 on the face, 0.79
+#: between two particles of the first layer). Fluid particles at their
+#: lattice sites lie well below it: 0.22 half a spacing from a flat wall,
+#: 0.39 in a 2D corner, 0.52 in a 3D corner (Wendland quintic, h = 1.3 dx).
+WALL_REPULSION_ONSET = 0.65
+
+
+class SolidWallRepulsion(Equation):
+    r"""A safety net for the generalised walls: a fluid particle that has
+    gone past a wall's face is pushed back out (a psph extension, not part
+    of [Adami2012]_).
+
+    .. math::
+
+        \phi_i = \sum_w \frac{m_w}{\rho_w} W_{iw}, \qquad
+        \frac{d\mathbf{u}_i}{dt} \mathrel{+}= -k\, c_0^2
+            \max(0, \phi_i - \phi_0)\, \nabla_i \phi_i, \qquad
+        \nabla_i \phi_i = \sum_w \frac{m_w}{\rho_w} \nabla_i W_{iw},
+
+    over the wall neighbours :math:`w` of fluid particle :math:`i`.
+    :math:`\phi_i` is the share of the particle's kernel support that lies
+    in the walls: 1/2 on a flat wall's face, rising to 1 inside the wall,
+    and its gradient points into the wall (along the diagonal in a corner),
+    smoothly across the gaps between the wall particles. The force is that
+    of the potential :math:`\tfrac12 k c_0^2 (\phi_i - \phi_0)^2`: zero up
+    to the onset :math:`\phi_0` (:data:`WALL_REPULSION_ONSET`, 0.65: a
+    particle a quarter of a spacing past a flat wall's face; fluid particles
+    at their lattice sites, corners included, lie well below it), continuous beyond
+    it, and as stiff as the fluid's own equation of state (a particle whose
+    support overlaps the wall by a fraction :math:`\epsilon` feels the
+    pressure :math:`\rho_0 c_0^2 \epsilon` of a compression by
+    :math:`\epsilon`).
+
+    Why a safety net: the generalised wall is impermeable only through the
+    pressure term's lattice restoring force (a wall is frozen fluid at the
+    extrapolated pressure), and where that pressure falls short of the
+    fluid's (the extrapolation is of order zero in the dynamic pressure) a
+    slow particle can creep through the gaps between the wall particles
+    (docs/accuracy.md, walls). Put it after the momentum equation in its
+    group (it adds to ``au, av, aw`` and updates ``dt_force``).
+
+    The fluid needs ``wall_phi`` and the stride-3 ``wall_gradphi``.
+
+    Parameters
+    ----------
+    dest, sources
+        The fluid array and the wall arrays.
+    c0
+        Speed of sound :math:`c_0`.
+    k
+        Stiffness :math:`k` in units of :math:`c_0^2` (1 by default).
+    phi0
+        The onset :math:`\phi_0`.
+    """
+
+    def __init__(self, dest: str, sources: Sources, c0: float, k: float = 1.0,
+                 phi0: float = WALL_REPULSION_ONSET) -> None:
+        name = self.__class__.__name__
+        self.c0 = float(c0)
+        self.k = float(k)
+        self.phi0 = float(phi0)
+        if not self.c0 > 0.0 or not self.k >= 0.0:
+            raise ValueError(f"{name}(dest={dest!r}): c0 must be positive and k "
+                             f"non-negative, got c0={c0!r}, k={k!r}")
+        if not 0.0 < self.phi0 < 1.0:
+            raise ValueError(f"{name}(dest={dest!r}): phi0 must lie in (0, 1), got {phi0!r}")
+        self.stiffness = self.k * self.c0 * self.c0
+        super().__init__(dest, sources)
+
+    def initialize(self, d_idx, d_wall_phi, d_wall_gradphi):
+        d_wall_phi[d_idx] = 0.0
+        d_wall_gradphi[3 * d_idx] = 0.0
+        d_wall_gradphi[3 * d_idx + 1] = 0.0
+        d_wall_gradphi[3 * d_idx + 2] = 0.0
+
+    def loop(self, d_idx, s_idx, d_wall_phi, d_wall_gradphi, s_m, s_rho, WIJ, DWIJ):
+        vol = s_m[s_idx] / s_rho[s_idx]
+        d_wall_phi[d_idx] += vol * WIJ
+        d_wall_gradphi[3 * d_idx] += vol * DWIJ[0]
+        d_wall_gradphi[3 * d_idx + 1] += vol * DWIJ[1]
+        d_wall_gradphi[3 * d_idx + 2] += vol * DWIJ[2]
+
+    def post_loop(self, d_idx, d_wall_phi, d_wall_gradphi, d_au, d_av, d_aw, d_dt_force):
+        over = d_wall_phi[d_idx] - self.phi0
+        if over > 0.0:
+            tmp = self.stiffness * over
+            d_au[d_idx] -= tmp * d_wall_gradphi[3 * d_idx]
+            d_av[d_idx] -= tmp * d_wall_gradphi[3 * d_idx + 1]
+            d_aw[d_idx] -= tmp * d_wall_gradphi[3 * d_idx + 2]
+            d_dt_force[d_idx] = (d_au[d_idx] * d_au[d_idx] + d_av[d_idx] * d_av[d_idx]
+                                 + d_aw[d_idx] * d_aw[d_idx])
