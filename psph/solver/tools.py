@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Tool", "ShiftPositions"]
+__all__ = ["Tool", "ShiftPositions", "SimpleRemesher"]
 
 
 class Tool:
@@ -41,9 +41,11 @@ class ShiftPositions(Tool):
     the step at the tool's creation). The array gets the constant ``vmax``
     and the properties ``dpos`` (and ``gradv``) it needs.
 
-    Serial runs only (with or without periodic ghosts): under MPI the
-    shifted positions would need their own halo exchange, which psph's
-    tools do not have yet; it says so at creation.
+    Serial and MPI runs alike: under MPI the halo copies are brought up to
+    date before the shift and again before the velocity correction (the
+    particles that moved may change rank), :math:`v_{max}` is the maximum
+    over all ranks, and the result equals the serial one by gid to
+    round-off.
 
     Parameters
     ----------
@@ -70,9 +72,6 @@ class ShiftPositions(Tool):
             raise ValueError(f"ShiftPositions: shift_kind must be one of {self.KINDS}, got "
                              f"{shift_kind!r}")
         solver = app.solver
-        if solver.comm.size > 1:
-            raise NotImplementedError("ShiftPositions runs in serial runs only in psph (the "
-                                      "shifted positions need a halo exchange of their own)")
         arrays = {pa.name: pa for pa in solver.particles}
         if array_name not in arrays:
             raise ValueError(f"ShiftPositions: no particle array {array_name!r} (arrays: "
@@ -85,6 +84,16 @@ class ShiftPositions(Tool):
         self.parameter = parameter
         self.count = 1
         self._eval: Any = None
+
+    def _updater(self) -> Any:
+        """What brings the copies (MPI halos or periodic ghosts) up to date
+        after positions changed: the parallel manager's update, or the
+        periodic domain's; None when there are no copies."""
+        pm = getattr(self.solver, "parallel_manager", None)
+        if pm is not None:
+            return pm.update
+        nnps = self.solver.nnps
+        return nnps.update_domain if getattr(nnps, "domain", None) is not None else None
 
     def _evaluator(self) -> Any:
         from ..sph.acceleration_eval import AccelerationEval
@@ -102,19 +111,45 @@ class ShiftPositions(Tool):
             else:
                 shift = FickianShift(name, [name], fickian_const=self.parameter or 4)
             groups = [Group([shift])]
+            updater = self._updater()
             if self.correct_velocity:
                 if "gradv" not in arr.properties:
                     arr.add_property("gradv", stride=9)
-                # at the shifted positions: the neighbour search is rebuilt
-                groups.append(Group([CorrectVelocities(name, [name])], update_nnps=True))
+                # At the shifted positions: the copies follow the particles
+                # (which may change rank under MPI), then the neighbour
+                # search is rebuilt.
+                groups.append(Group([CorrectVelocities(name, [name])], pre=updater,
+                                    update_nnps=True))
             solver = self.solver
             ae = AccelerationEval(solver.particles, groups, solver.kernel, dim=solver.dim)
             ae.set_nnps(solver.nnps)
-            domain = getattr(solver.nnps, "domain", None)
-            if domain is not None:
-                ae.set_halo(domain)
+            pm = getattr(solver, "parallel_manager", None)
+            if pm is not None:
+                ae.set_halo(pm)
+                self._widen_halo(pm, ae.plan.copy_properties)
+            elif getattr(solver.nnps, "domain", None) is not None:
+                ae.set_halo(solver.nnps.domain)
             self._eval = ae
         return self._eval
+
+    @staticmethod
+    def _widen_halo(pm: Any, needed: dict[str, Any]) -> None:
+        """Let the halo copies carry what the shift reads of them too, when the
+        solver's own equations do not read it."""
+        current = {k: list(v) for k, v in pm.halo.halo_props.items()}
+        if not current:
+            return  # every property already goes
+        changed = False
+        for name, props in needed.items():
+            if name not in current:
+                continue  # this array's copies get every property
+            have = current[name]
+            for prop in props:
+                if prop not in have:
+                    have.append(prop)
+                    changed = True
+        if changed:
+            pm.set_halo_props(current)
 
     def post_step(self, solver: Any) -> None:
         if self.freq > 0 and self.count % self.freq == 0:
@@ -122,12 +157,136 @@ class ShiftPositions(Tool):
             arr = self.array
             n = arr.num_real_particles
             speed = np.sqrt(arr.u[:n] ** 2 + arr.v[:n] ** 2 + arr.w[:n] ** 2)
-            arr.constants["vmax"][0] = float(speed.max()) if n else 0.0
-            nnps = solver.nnps
-            if getattr(nnps, "domain", None) is not None:
-                nnps.update_domain()
+            vmax = float(speed.max()) if n else 0.0
+            comm = getattr(solver, "comm", None)
+            if comm is not None and comm.size > 1:
+                vmax = float(comm.allreduce(vmax, "max"))
+            arr.constants["vmax"][0] = vmax
+            updater = self._updater()
+            if updater is not None:
+                updater()  # the copies at the step's end positions
             ae.compute(solver.t, solver.dt)
             # The copies and cells follow the shifted particles.
-            if getattr(nnps, "domain", None) is not None:
-                nnps.update_domain()
+            if updater is not None:
+                updater()
         self.count += 1
+
+
+class SimpleRemesher(Tool):
+    """Every ``freq`` steps, put the particles of one array back on fixed
+    points and give them the properties interpolated there (PySPH's
+    ``pysph.solver.tools.SimpleRemesher``), after the same steps as PySPH:
+    steps ``freq + 1``, ``2 freq + 1``, ...
+
+    The properties ``props`` are interpolated (Shepard, or ``equations``
+    writing ``prop`` of the array ``interpolate``; see
+    :class:`psph.tools.interpolator.Interpolator`) from every array of the
+    run, as PySPH does, at the points, all of them from the state before
+    the remesh; then each particle moves to its point and takes the values.
+    The points are the array's positions when the remesher is made, or
+    ``xi, yi, zi``, one per particle. They belong to the particles by
+    ``gid``, so psph's particle reordering does not mix them up. Periodic
+    ghost copies are brought up to date first and follow after.
+
+    Serial runs only: under MPI a point can lie on another rank than its
+    particle; it says so at creation.
+
+    Parameters
+    ----------
+    app
+        The application (its solver set up: create the tool in
+        ``create_tools``).
+    array_name
+        The array to remesh.
+    props
+        The properties to interpolate.
+    freq
+        Remesh every ``freq`` steps (0: never).
+    xi, yi, zi
+        The points (default: the array's positions now).
+    kernel
+        The interpolation kernel (default: the solver's).
+    equations
+        Interpolation equations instead of Shepard's.
+    """
+
+    def __init__(self, app: Any, array_name: str, props: Any, freq: int = 100,
+                 xi: Any = None, yi: Any = None, zi: Any = None, kernel: Any = None,
+                 equations: Any = None) -> None:
+        solver = app.solver
+        if solver.comm.size > 1:
+            raise NotImplementedError("SimpleRemesher runs in serial runs only in psph (a "
+                                      "particle's point can lie on another rank)")
+        arrays = {pa.name: pa for pa in solver.particles}
+        if array_name not in arrays:
+            raise ValueError(f"SimpleRemesher: no particle array {array_name!r} (arrays: "
+                             f"{sorted(arrays)})")
+        arr = arrays[array_name]
+        props = [props] if isinstance(props, str) else list(props)
+        missing = [p for p in props if p not in arr.properties]
+        if missing:
+            raise ValueError(f"SimpleRemesher: array {array_name!r} has no propert"
+                             f"{'y' if len(missing) == 1 else 'ies'} "
+                             f"{', '.join(map(repr, missing))}")
+        strided = [p for p in props if arr.stride.get(p, 1) != 1]
+        if strided:
+            raise ValueError(f"SimpleRemesher: property {strided[0]!r} of array "
+                             f"{array_name!r} has several values per particle; only "
+                             f"scalar properties are interpolated")
+        n = arr.num_real_particles
+        points = []
+        for name, given in (("xi", xi), ("yi", yi), ("zi", zi)):
+            c = np.array(arr.properties[name[0]][:n] if given is None else given,
+                         dtype=float).ravel()
+            if c.shape != (n,):
+                raise ValueError(f"SimpleRemesher: {name} has {c.size} points, array "
+                                 f"{array_name!r} {n} particles")
+            points.append(c)
+        order = np.argsort(arr.gid[:n], kind="stable")
+        self._gids = np.array(arr.gid[:n][order])
+        if np.any(np.diff(self._gids) == 0):
+            raise ValueError(f"SimpleRemesher: array {array_name!r} has repeated gids")
+        self._points = [c[order] for c in points]
+        self.solver = solver
+        self.array = arr
+        self.props = props
+        self.freq = int(freq)
+        self.kernel = kernel if kernel is not None else solver.kernel
+        self.equations = equations
+        self._interp: Any = None
+
+    def post_step(self, solver: Any) -> None:
+        # PySPH's schedule: its post-step hooks see the step count before it
+        # advances (psph's see it after), and it remeshes when that count
+        # is a positive multiple of freq: after steps freq + 1, 2 freq + 1, ...
+        before = solver.count - 1
+        if self.freq > 0 and before > 0 and before % self.freq == 0:
+            self.remesh()
+
+    def remesh(self) -> None:
+        """Interpolate and move the particles now."""
+        from ..tools.interpolator import Interpolator
+
+        integ = getattr(self.solver, "integrator", None)
+        if integ is not None:
+            integ.flush_domain()  # the ghost copies at the step's end
+        arr = self.array
+        n = arr.num_real_particles
+        gids = arr.gid[:n]
+        k = np.searchsorted(self._gids, gids)
+        k = np.minimum(k, len(self._gids) - 1)
+        if n and not np.array_equal(self._gids[k], gids):
+            raise ValueError(f"SimpleRemesher: array {arr.name!r} has particles that were "
+                             f"not there when the remesher was made")
+        x, y, z = (c[k] for c in self._points)
+        if self._interp is None:
+            self._interp = Interpolator(self.solver.particles, x=x, y=y, z=z,
+                                        kernel=self.kernel, equations=self.equations)
+        else:
+            self._interp.set_interpolation_points(x=x, y=y, z=z)
+        values = {p: np.atleast_1d(self._interp.interpolate(p)) for p in self.props}
+        arr.x[:n], arr.y[:n], arr.z[:n] = x, y, z
+        for p, v in values.items():
+            arr.properties[p][:n] = v
+        if integ is not None:
+            integ.update_domain()  # the copies and cells follow
