@@ -76,8 +76,10 @@ first = load(files[0])
 out = {{"__file__": np.array(files[-1]), "__t__": np.array(float(data["solver_data"]["t"]))}}
 for name, pa in data["arrays"].items():
     props = set(pa.properties)
+    # what the file holds (load gives the others their defaults)
+    stored = set(pa.output_property_arrays or props) | {{"gid"}}
     for p in {props} + ("gid",):
-        if p in props:
+        if p in props and p in stored:
             out[name + "/" + p] = np.asarray(pa.get(p, only_real_particles=True))
     p0 = first["arrays"][name]
     for p in ("x", "y", "z", "gid"):
@@ -370,6 +372,8 @@ def main(argv: list[str] | None = None) -> int:
         ported = os.path.join(work, "psph_examples")
         shutil.rmtree(ported, ignore_errors=True)
         copy_ported(os.path.join(root, "examples"), ported)
+        # The ported examples import each other as psph.examples.X (docs/porting.md).
+        psph_env = dict(env, PSPH_EXAMPLES_PATH=ported)
         examples = list_examples(os.path.join(root, "examples"))
         n_all = len(examples)
         if o.in_scope:
@@ -402,7 +406,7 @@ def main(argv: list[str] | None = None) -> int:
             ref = cache.get(key) or ref_missing
             mine = run_example(o.psph_python, os.path.join(ported, ex), "psph",
                                os.path.join(work, "runs", "psph", tag), o.steps, o.timeout,
-                               env, extra)
+                               psph_env, extra)
             script = ex
             ex = label
             diff, where = None, ""
@@ -411,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
             if o.ranks > 1 and mine.get("npz"):
                 par = run_example(o.psph_python, os.path.join(ported, script), "psph",
                                   os.path.join(work, "runs", f"psph_np{o.ranks}", tag),
-                                  o.steps, o.timeout, env, extra,
+                                  o.steps, o.timeout, psph_env, extra,
                                   (o.mpiexec, "-n", str(o.ranks)))
                 if par.get("npz"):
                     pd, pw = compare_by_gid(mine["npz"], par["npz"])

@@ -41,3 +41,21 @@ class FailAtTime(Equation):
     def loop(self, d_idx, d_au, t):
         if t > self.t_fail:
             d_au[d_idx] = NAN  # noqa: F821 - a C constant in the equation language
+
+
+class PrescribedAcceleration(Equation):
+    """Sets a constant acceleration (ax, ay, az) and records the position at
+    which the evaluation saw the particle (``xseen``): for the steps of
+    boundaries with a prescribed motion."""
+
+    def __init__(self, dest, sources=None, ax=0.0, ay=0.0, az=0.0):
+        self.ax = ax
+        self.ay = ay
+        self.az = az
+        super().__init__(dest, sources)
+
+    def initialize(self, d_idx, d_x, d_au, d_av, d_aw, d_xseen):
+        d_au[d_idx] = self.ax
+        d_av[d_idx] = self.ay
+        d_aw[d_idx] = self.az
+        d_xseen[d_idx] = d_x[d_idx]

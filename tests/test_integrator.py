@@ -4,13 +4,18 @@ import math
 
 import numpy as np
 import pytest
-from equations_ode import Spring
+from equations_ode import PrescribedAcceleration, Spring
 
 from psph.base.kernels import CubicSpline
 from psph.base.nnps import LinkedListNNPS
-from psph.base.utils import get_particle_array_wcsph
-from psph.sph.integrator import EPECIntegrator, EulerIntegrator, PECIntegrator
-from psph.sph.integrator_step import EulerStep, WCSPHStep
+from psph.base.utils import get_particle_array, get_particle_array_wcsph
+from psph.sph.integrator import EPECIntegrator, EulerIntegrator, Integrator, PECIntegrator
+from psph.sph.integrator_step import (
+    EulerStep,
+    OneStageRigidBodyStep,
+    TwoStageRigidBodyStep,
+    WCSPHStep,
+)
 
 OMEGA = 2.0
 T_END = 1.0
@@ -63,6 +68,11 @@ def test_convergence_order(integrator_cls, stepper_cls, order):
         assert abs(r - order) < 0.25, (errors, rates)
 
 
+def test_base_integrator_steps_as_pec():
+    """PySPH scripts run Integrator(...) itself: its step is the PEC one."""
+    assert run(Integrator, WCSPHStep(), 0.01) == run(PECIntegrator, WCSPHStep(), 0.01)
+
+
 def test_stage_names_and_repr():
     integ = PECIntegrator(fluid=WCSPHStep())
     assert integ.stage_names() == ["initialize", "stage1", "stage2"]
@@ -83,3 +93,48 @@ def test_adaptive_time_step_formula():
     pa.remove_property("dt_cfl")
     pa.remove_property("dt_force")
     assert integ.compute_time_step(1.0, 0.3) is None
+
+
+def test_prescribed_motion_steps():
+    """PySPH's steps of boundaries with a prescribed motion, in a PEC run
+    beside a fluid: with a constant acceleration both move exactly
+    (x = x0 + u0 t + a t^2 / 2, u = u0 + a t); the two-stage step is at its
+    exact half-step position when the accelerations are evaluated, the
+    one-stage step still at the start of the step."""
+    acc = (0.7, -1.3, 0.4)
+    props = ["x0", "y0", "z0", "u0", "v0", "w0", "xseen"]
+    x0, y0, z0 = np.array([0.0, 0.2]), np.array([1.0, 1.1]), np.array([0.3, -0.2])
+    u0, v0, w0 = np.array([0.5, -0.1]), np.array([0.25, 0.0]), np.array([0.0, 0.3])
+    boundaries = [get_particle_array(name=name, x=x0, y=y0, z=z0, u=u0, v=v0, w=w0, h=0.1,
+                                     m=1.0, rho=1.0, additional_props=props)
+                  for name in ("paddle", "tank")]
+    pa = make_particles()
+    particles = [pa, *boundaries]
+    kernel = CubicSpline(dim=2)
+    nnps = LinkedListNNPS(2, particles, radius_scale=kernel.radius_scale)
+    integrator = PECIntegrator(fluid=WCSPHStep(), paddle=TwoStageRigidBodyStep(),
+                               tank=OneStageRigidBodyStep())
+    eqs = [Spring("fluid", omega=OMEGA)] + [
+        PrescribedAcceleration(name, ax=acc[0], ay=acc[1], az=acc[2])
+        for name in ("paddle", "tank")]
+    integrator.setup(particles, eqs, kernel, 2, nnps)
+    dt, nsteps = 0.05, 8
+    integrator.initial_acceleration(0.0, dt)
+    t = 0.0
+    for _ in range(nsteps):
+        start = {name: boundaries[k].x.copy() for k, name in
+                 enumerate(("paddle", "tank"))}
+        u_start = boundaries[0].u.copy()
+        integrator.step(t, dt)
+        t += dt
+        half = start["paddle"] + 0.5 * dt * u_start + acc[0] * dt * dt / 8
+        np.testing.assert_allclose(boundaries[0].xseen, half, rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(boundaries[1].xseen, start["tank"])
+    for b in boundaries:
+        for c, v, p0, v_0, a in (("x", "u", x0, u0, acc[0]), ("y", "v", y0, v0, acc[1]),
+                                 ("z", "w", z0, w0, acc[2])):
+            np.testing.assert_allclose(b.get(c), p0 + v_0 * t + 0.5 * a * t * t, rtol=0,
+                                       atol=1e-13, err_msg=f"{b.name}.{c}")
+            np.testing.assert_allclose(b.get(v), v_0 + a * t, rtol=0, atol=1e-13,
+                                       err_msg=f"{b.name}.{v}")
+    assert integrator.stage_names() == ["initialize", "stage1", "stage2"]

@@ -1,5 +1,10 @@
 """psph.examples: the helper modules PySPH's examples import
-(``_db_geometry``, ``db_exp_data``, ``ghia_cavity_data``)."""
+(``_db_geometry``, ``db_exp_data``, ``ghia_cavity_data``), and the user's
+ported examples found through ``PSPH_EXAMPLES_PATH``."""
+
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -62,3 +67,42 @@ def test_reference_data():
         assert len(out) == n and all(a.ndim == 1 and a.size > 5 for a in out)
     t, z = db_exp_data.get_koshizuka_oka_data()
     assert np.all(np.diff(t) >= 0) and z[0] >= 1.0  # the surge front moves out from L
+
+
+def test_ported_examples_found_on_PSPH_EXAMPLES_PATH(tmp_path):
+    """The user's ported examples are psph.examples modules when their folders
+    are on PSPH_EXAMPLES_PATH (also in subfolders, after psph's own
+    modules); a name found nowhere is an error that says what to do."""
+    first, second = tmp_path / "ported", tmp_path / "more"
+    (first / "sphysics").mkdir(parents=True)
+    second.mkdir()
+    (first / "dam_break_2d.py").write_text("NAME = 'dam break'\n")
+    (first / "sphysics" / "__init__.py").write_text("")
+    (first / "sphysics" / "beach_geometry.py").write_text(
+        "from psph.examples.dam_break_2d import NAME\n")
+    (second / "elliptical_drop.py").write_text("NAME = 'drop'\n")
+    # a ported copy of one of psph's own helpers does not replace psph's
+    (first / "db_exp_data.py").write_text("raise SystemExit('the copy was imported')\n")
+    code = (
+        "import psph.examples.sphysics.beach_geometry as b, psph.examples.elliptical_drop as e\n"
+        "import psph.examples.db_exp_data as d\n"
+        "assert d.__file__.startswith(" + repr(os.path.dirname(G.__file__)) + ")\n"
+        "print(b.NAME, e.NAME)\n"
+        "try:\n"
+        "    import psph.examples.taylor_green\n"
+        "except ModuleNotFoundError as err:\n"
+        "    print(err.name, '|', err)\n")
+    env = dict(os.environ, PSPH_EXAMPLES_PATH=os.pathsep.join([str(first), str(second)]))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.splitlines()
+    assert out[0] == "dam break drop"
+    name, message = out[1].split(" | ")
+    assert name == "psph.examples.taylor_green"
+    assert "no folder on PSPH_EXAMPLES_PATH holds it" in message
+    assert "port the PySPH example" in message and str(first) in message
+    # without the variable: the message says it is not set
+    env.pop("PSPH_EXAMPLES_PATH")
+    err = subprocess.run([sys.executable, "-c", "import psph.examples.dam_break_2d"], env=env,
+                         capture_output=True, text=True)
+    assert err.returncode != 0
+    assert "no folder on PSPH_EXAMPLES_PATH holds it (it is not set)" in err.stderr

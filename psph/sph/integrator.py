@@ -52,6 +52,10 @@ def _parallel() -> bool:
 class Integrator:
     """Base class: holds the steppers and runs their compiled stages.
 
+    Subclasses say in :meth:`one_timestep` how a step runs; the base class's
+    own step is :class:`PECIntegrator`'s, as in PySPH (a PySPH script may run
+    ``Integrator(fluid=..., obstacle=...)`` itself).
+
     Parameters
     ----------
     **steppers
@@ -60,6 +64,8 @@ class Integrator:
 
     #: number of acceleration evaluations per step (for cost reports)
     evaluations_per_step = 1
+    #: whether a step uses the accelerations of the evaluation before it
+    needs_initial_acceleration = True
 
     def __init__(self, **steppers: Any) -> None:
         self.steppers = dict(steppers)
@@ -170,8 +176,16 @@ class Integrator:
         self.t, self.dt = t, dt
         self.one_timestep(t, dt)
 
-    def one_timestep(self, t: float, dt: float) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
+    def one_timestep(self, t: float, dt: float) -> None:
+        """Predict, evaluate at the half step, correct (see :class:`PECIntegrator`)."""
+        self.initialize()
+        self.stage1()
+        self.update_domain()
+        self.do_post_stage(0.5 * dt, 1)
+        self.compute_accelerations(t + 0.5 * dt)
+        self.stage2()
+        self.update_domain()
+        self.do_post_stage(dt, 2)
 
     # -- adaptive time step ------------------------------------------------------------
     def compute_time_step(self, dt: float, cfl: float) -> float | None:
@@ -223,6 +237,8 @@ class Integrator:
 class EulerIntegrator(Integrator):
     """One acceleration evaluation, then the steppers' ``stage1``."""
 
+    needs_initial_acceleration = False
+
     def one_timestep(self, t: float, dt: float) -> None:
         self.compute_accelerations(t)
         self.stage1()
@@ -236,20 +252,9 @@ class PECIntegrator(Integrator):
     ``initialize``; predict to the half step with the accelerations of the
     previous evaluation (``stage1``); evaluate at the half step; correct over
     the whole step (``stage2``). The solver evaluates once before the first
-    step (:meth:`initial_acceleration`).
+    step (:meth:`initial_acceleration`). This is the step of the base
+    class :class:`Integrator`.
     """
-
-    needs_initial_acceleration = True
-
-    def one_timestep(self, t: float, dt: float) -> None:
-        self.initialize()
-        self.stage1()
-        self.update_domain()
-        self.do_post_stage(0.5 * dt, 1)
-        self.compute_accelerations(t + 0.5 * dt)
-        self.stage2()
-        self.update_domain()
-        self.do_post_stage(dt, 2)
 
 
 class EPECIntegrator(Integrator):
@@ -257,6 +262,7 @@ class EPECIntegrator(Integrator):
     at the start of the step (second order for any stepper of the WCSPH form)."""
 
     evaluations_per_step = 2
+    needs_initial_acceleration = False
 
     def one_timestep(self, t: float, dt: float) -> None:
         self.initialize()
@@ -275,8 +281,6 @@ class PECTransportIntegrator(Integrator):
     ``stage1`` (kick and drift), evaluate at :math:`t + \\Delta t` (the time
     of the new positions), ``stage2`` (kick). :class:`PECIntegrator` runs the
     same stages, as PySPH does, with the evaluation at :math:`t + \\Delta t/2`."""
-
-    needs_initial_acceleration = True
 
     def one_timestep(self, t: float, dt: float) -> None:
         self.stage1()

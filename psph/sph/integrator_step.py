@@ -160,3 +160,81 @@ class TransportVelocityStep(IntegratorStep):
         d_w[d_idx] += dtb2 * d_aw[d_idx]
         d_vmag2[d_idx] = (d_u[d_idx] * d_u[d_idx] + d_v[d_idx] * d_v[d_idx] +
                           d_w[d_idx] * d_w[d_idx])
+
+
+class _PrescribedMotionStep(IntegratorStep):
+    """Stores the start-of-step positions and velocities of a moving boundary."""
+
+    def initialize(self, d_idx, d_x, d_y, d_z, d_x0, d_y0, d_z0, d_u, d_v, d_w, d_u0,
+                   d_v0, d_w0):
+        d_x0[d_idx] = d_x[d_idx]
+        d_y0[d_idx] = d_y[d_idx]
+        d_z0[d_idx] = d_z[d_idx]
+        d_u0[d_idx] = d_u[d_idx]
+        d_v0[d_idx] = d_v[d_idx]
+        d_w0[d_idx] = d_w[d_idx]
+
+
+class TwoStageRigidBodyStep(_PrescribedMotionStep):
+    r"""Moves boundary particles with a prescribed velocity or acceleration
+    (PySPH's name): a paddle, a piston, a moving obstacle or tank.
+
+    The application prescribes the motion: it sets ``u, v, w`` (for instance
+    in ``pre_step``) or ``au, av, aw`` (with an equation). Nothing here reacts
+    to the fluid's forces: bodies moved by the fluid (rigid-body dynamics) are
+    not in psph. Each stage advances from the start-of-step state
+    (``initialize``) by :math:`\tau = \Delta t/2` (``stage1``) and
+    :math:`\tau = \Delta t` (``stage2``), moving with the time-centred
+    velocity, which makes a constant acceleration's motion exact:
+
+    .. math::
+
+        \mathbf{u} = \mathbf{u}^0 + \tau\, \mathbf{a}, \qquad
+        \mathbf{x} = \mathbf{x}^0 + \tfrac{\tau}{2}\,(\mathbf{u} + \mathbf{u}^0).
+    """
+
+    def stage1(self, d_idx, d_x, d_y, d_z, d_x0, d_y0, d_z0, d_u, d_v, d_w, d_u0, d_v0,
+               d_w0, d_au, d_av, d_aw, dt):
+        tau = 0.5 * dt
+        d_u[d_idx] = d_u0[d_idx] + tau * d_au[d_idx]
+        d_v[d_idx] = d_v0[d_idx] + tau * d_av[d_idx]
+        d_w[d_idx] = d_w0[d_idx] + tau * d_aw[d_idx]
+        d_x[d_idx] = d_x0[d_idx] + 0.5 * tau * (d_u[d_idx] + d_u0[d_idx])
+        d_y[d_idx] = d_y0[d_idx] + 0.5 * tau * (d_v[d_idx] + d_v0[d_idx])
+        d_z[d_idx] = d_z0[d_idx] + 0.5 * tau * (d_w[d_idx] + d_w0[d_idx])
+
+    def stage2(self, d_idx, d_x, d_y, d_z, d_x0, d_y0, d_z0, d_u, d_v, d_w, d_u0, d_v0,
+               d_w0, d_au, d_av, d_aw, dt):
+        d_u[d_idx] = d_u0[d_idx] + dt * d_au[d_idx]
+        d_v[d_idx] = d_v0[d_idx] + dt * d_av[d_idx]
+        d_w[d_idx] = d_w0[d_idx] + dt * d_aw[d_idx]
+        d_x[d_idx] = d_x0[d_idx] + 0.5 * dt * (d_u[d_idx] + d_u0[d_idx])
+        d_y[d_idx] = d_y0[d_idx] + 0.5 * dt * (d_v[d_idx] + d_v0[d_idx])
+        d_z[d_idx] = d_z0[d_idx] + 0.5 * dt * (d_w[d_idx] + d_w0[d_idx])
+
+
+class OneStageRigidBodyStep(_PrescribedMotionStep):
+    r"""Moves boundary particles with a prescribed acceleration once per
+    step, in the last stage of a two-stage integrator (PySPH's name).
+
+    As :class:`TwoStageRigidBodyStep`, the application prescribes ``au, av,
+    aw`` (or ``u, v, w``); the boundary stays where it is during the first
+    stage and the evaluation at the half step, then ``stage2`` adds the whole
+    step, with the time-centred velocity:
+
+    .. math::
+
+        \mathbf{u} \leftarrow \mathbf{u} + \Delta t\, \mathbf{a}, \qquad
+        \mathbf{x} \leftarrow \mathbf{x} + \tfrac{\Delta t}{2}\,(\mathbf{u} + \mathbf{u}^0).
+
+    With a one-stage integrator (``EulerIntegrator``) it never moves.
+    """
+
+    def stage2(self, d_idx, d_x, d_y, d_z, d_u, d_v, d_w, d_u0, d_v0, d_w0, d_au, d_av,
+               d_aw, dt):
+        d_u[d_idx] += dt * d_au[d_idx]
+        d_v[d_idx] += dt * d_av[d_idx]
+        d_w[d_idx] += dt * d_aw[d_idx]
+        d_x[d_idx] += 0.5 * dt * (d_u[d_idx] + d_u0[d_idx])
+        d_y[d_idx] += 0.5 * dt * (d_v[d_idx] + d_v0[d_idx])
+        d_z[d_idx] += 0.5 * dt * (d_w[d_idx] + d_w0[d_idx])
