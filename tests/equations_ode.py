@@ -59,3 +59,14 @@ class PrescribedAcceleration(Equation):
         d_av[d_idx] = self.ay
         d_aw[d_idx] = self.az
         d_xseen[d_idx] = d_x[d_idx]
+
+
+class Drain(Equation):
+    """A density rate of ``-rate`` (a wall that water keeps moving away from)."""
+
+    def __init__(self, dest, sources=None, rate=1.0):
+        self.rate = rate
+        super().__init__(dest, sources)
+
+    def loop(self, d_idx, d_arho):
+        d_arho[d_idx] = -self.rate

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from equations_ode import PrescribedAcceleration, Spring
+from equations_ode import Drain, PrescribedAcceleration, Spring
 
 from psph.base.kernels import CubicSpline
 from psph.base.nnps import LinkedListNNPS
@@ -14,8 +14,11 @@ from psph.sph.integrator_step import (
     EulerStep,
     OneStageRigidBodyStep,
     TwoStageRigidBodyStep,
+    WCSPHBoundaryStep,
+    WCSPHClampedBoundaryStep,
     WCSPHStep,
 )
+from psph.sph.wc.basic import TaitEOSHGCorrection
 
 OMEGA = 2.0
 T_END = 1.0
@@ -122,8 +125,7 @@ def test_prescribed_motion_steps():
     integrator.initial_acceleration(0.0, dt)
     t = 0.0
     for _ in range(nsteps):
-        start = {name: boundaries[k].x.copy() for k, name in
-                 enumerate(("paddle", "tank"))}
+        start = {b.name: b.x.copy() for b in boundaries}
         u_start = boundaries[0].u.copy()
         integrator.step(t, dt)
         t += dt
@@ -138,3 +140,29 @@ def test_prescribed_motion_steps():
             np.testing.assert_allclose(b.get(v), v_0 + a * t, rtol=0, atol=1e-13,
                                        err_msg=f"{b.name}.{v}")
     assert integrator.stage_names() == ["initialize", "stage1", "stage2"]
+
+
+@pytest.mark.parametrize("stepper, final", [
+    (WCSPHBoundaryStep(), 1000.0 - 4 * 0.01 * 500.0),  # the Hughes-Graham EOS alone
+    (WCSPHClampedBoundaryStep(1000.0), 1000.0),
+])
+def test_a_clamped_wall_density_never_falls_below_the_reference(stepper, final):
+    """Water moving off a dynamic wall lowers the wall's density. The
+    Hughes-Graham EOS resets only the density the evaluation sees, so the
+    plain boundary step lets the deficit accumulate; the clamped one does not."""
+    wall = get_particle_array_wcsph(name="boundary", x=[0.0], y=[0.0], h=0.1, m=1.0,
+                                    rho=1000.0)
+    kernel = CubicSpline(dim=2)
+    nnps = LinkedListNNPS(2, [wall], radius_scale=kernel.radius_scale)
+    integrator = PECIntegrator(boundary=stepper)
+    eos = TaitEOSHGCorrection("boundary", None, rho0=1000.0, c0=10.0, gamma=7.0)
+    integrator.setup([wall], [eos, Drain("boundary", rate=500.0)], kernel, 2, nnps)
+    t = 0.0
+    integrator.initial_acceleration(t, 0.01)
+    for _ in range(4):
+        integrator.step(t, 0.01)
+        t += 0.01
+    assert wall.rho[0] == pytest.approx(final)
+    assert wall.p[0] == pytest.approx(0.0)  # the EOS never lets a wall pull
+    with pytest.raises(ValueError, match="rho_ref"):
+        WCSPHClampedBoundaryStep(0.0)

@@ -106,3 +106,18 @@ def test_ported_examples_found_on_PSPH_EXAMPLES_PATH(tmp_path):
                          capture_output=True, text=True)
     assert err.returncode != 0
     assert "no folder on PSPH_EXAMPLES_PATH holds it (it is not set)" in err.stderr
+
+
+def test_sloshing_data_tables():
+    from psph.examples import st_exp_data
+
+    for fn, n, size in [(st_exp_data.get_faltinsen_data, 2, 171),
+                        (st_exp_data.get_au_pitch_data, 4, 26),
+                        (st_exp_data.get_bouscasse_data, 2, 87)]:
+        out = fn()
+        assert len(out) == n and all(a.ndim == 1 and a.size >= size for a in out)
+        for t in out[::2]:
+            # time increases along each table (digitised: a few points repeat)
+            assert np.mean(np.diff(t) > 0) > 0.95
+    t, h = st_exp_data.get_faltinsen_data()
+    assert 0.0 < t[0] < t[-1] < 10.0 and np.abs(h).max() < 0.2  # metres, a 1 m tank
