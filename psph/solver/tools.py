@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Tool", "ShiftPositions", "SimpleRemesher"]
+__all__ = ["Tool", "ShiftPositions", "SimpleRemesher", "DensityCorrection"]
 
 
 class Tool:
@@ -26,6 +26,62 @@ class Tool:
 
     def post_stage(self, current_time: float, dt: float, stage: int) -> None:
         """Called after every stage of the integrator."""
+
+
+def _array_named(solver: Any, name: str, tool: str) -> Any:
+    """The solver's particle array ``name``, or an error naming the tool."""
+    arrays = {pa.name: pa for pa in solver.particles}
+    if name not in arrays:
+        raise ValueError(f"{tool}: no particle array {name!r} (arrays: {sorted(arrays)})")
+    return arrays[name]
+
+
+def _updater(solver: Any) -> Any:
+    """What brings the copies (MPI halos or periodic ghosts) up to date
+    after positions or properties changed: the parallel manager's update, or
+    the periodic domain's; None when there are no copies."""
+    pm = getattr(solver, "parallel_manager", None)
+    if pm is not None:
+        return pm.update
+    nnps = solver.nnps
+    return nnps.update_domain if getattr(nnps, "domain", None) is not None else None
+
+
+def _widen_halo(pm: Any, needed: dict[str, Any]) -> None:
+    """Let the halo copies carry what a tool reads of them too, when the
+    solver's own equations do not read it."""
+    current = {k: list(v) for k, v in pm.halo.halo_props.items()}
+    if not current:
+        return  # every property already goes
+    changed = False
+    for name, props in needed.items():
+        if name not in current:
+            continue  # this array's copies get every property
+        have = current[name]
+        for prop in props:
+            if prop not in have:
+                have.append(prop)
+                changed = True
+    if changed:
+        pm.set_halo_props(current)
+
+
+def _solver_evaluator(solver: Any, groups: list[Any], kernel: Any = None) -> Any:
+    """An evaluator of a tool's ``groups`` over the solver's particles that
+    shares the solver's neighbour search and the keeper of its copies (the
+    MPI parallel manager, whose halo then carries what the groups read, or
+    the periodic domain)."""
+    from ..sph.acceleration_eval import AccelerationEval
+
+    ae = AccelerationEval(solver.particles, groups, kernel or solver.kernel, dim=solver.dim)
+    ae.set_nnps(solver.nnps)
+    pm = getattr(solver, "parallel_manager", None)
+    if pm is not None:
+        ae.set_halo(pm)
+        _widen_halo(pm, ae.plan.copy_properties)
+    elif getattr(solver.nnps, "domain", None) is not None:
+        ae.set_halo(solver.nnps.domain)
+    return ae
 
 
 class ShiftPositions(Tool):
@@ -71,13 +127,8 @@ class ShiftPositions(Tool):
         if shift_kind not in self.KINDS:
             raise ValueError(f"ShiftPositions: shift_kind must be one of {self.KINDS}, got "
                              f"{shift_kind!r}")
-        solver = app.solver
-        arrays = {pa.name: pa for pa in solver.particles}
-        if array_name not in arrays:
-            raise ValueError(f"ShiftPositions: no particle array {array_name!r} (arrays: "
-                             f"{sorted(arrays)})")
-        self.solver = solver
-        self.array = arrays[array_name]
+        self.solver = app.solver
+        self.array = _array_named(self.solver, array_name, "ShiftPositions")
         self.freq = int(freq)
         self.kind = shift_kind
         self.correct_velocity = bool(correct_velocity)
@@ -85,18 +136,7 @@ class ShiftPositions(Tool):
         self.count = 1
         self._eval: Any = None
 
-    def _updater(self) -> Any:
-        """What brings the copies (MPI halos or periodic ghosts) up to date
-        after positions changed: the parallel manager's update, or the
-        periodic domain's; None when there are no copies."""
-        pm = getattr(self.solver, "parallel_manager", None)
-        if pm is not None:
-            return pm.update
-        nnps = self.solver.nnps
-        return nnps.update_domain if getattr(nnps, "domain", None) is not None else None
-
     def _evaluator(self) -> Any:
-        from ..sph.acceleration_eval import AccelerationEval
         from ..sph.equation import Group
         from ..sph.wc.shift import CorrectVelocities, FickianShift, SimpleShift
 
@@ -111,7 +151,7 @@ class ShiftPositions(Tool):
             else:
                 shift = FickianShift(name, [name], fickian_const=self.parameter or 4)
             groups = [Group([shift])]
-            updater = self._updater()
+            updater = _updater(self.solver)
             if self.correct_velocity:
                 if "gradv" not in arr.properties:
                     arr.add_property("gradv", stride=9)
@@ -120,36 +160,8 @@ class ShiftPositions(Tool):
                 # search is rebuilt.
                 groups.append(Group([CorrectVelocities(name, [name])], pre=updater,
                                     update_nnps=True))
-            solver = self.solver
-            ae = AccelerationEval(solver.particles, groups, solver.kernel, dim=solver.dim)
-            ae.set_nnps(solver.nnps)
-            pm = getattr(solver, "parallel_manager", None)
-            if pm is not None:
-                ae.set_halo(pm)
-                self._widen_halo(pm, ae.plan.copy_properties)
-            elif getattr(solver.nnps, "domain", None) is not None:
-                ae.set_halo(solver.nnps.domain)
-            self._eval = ae
+            self._eval = _solver_evaluator(self.solver, groups)
         return self._eval
-
-    @staticmethod
-    def _widen_halo(pm: Any, needed: dict[str, Any]) -> None:
-        """Let the halo copies carry what the shift reads of them too, when the
-        solver's own equations do not read it."""
-        current = {k: list(v) for k, v in pm.halo.halo_props.items()}
-        if not current:
-            return  # every property already goes
-        changed = False
-        for name, props in needed.items():
-            if name not in current:
-                continue  # this array's copies get every property
-            have = current[name]
-            for prop in props:
-                if prop not in have:
-                    have.append(prop)
-                    changed = True
-        if changed:
-            pm.set_halo_props(current)
 
     def post_step(self, solver: Any) -> None:
         if self.freq > 0 and self.count % self.freq == 0:
@@ -162,7 +174,7 @@ class ShiftPositions(Tool):
             if comm is not None and comm.size > 1:
                 vmax = float(comm.allreduce(vmax, "max"))
             arr.constants["vmax"][0] = vmax
-            updater = self._updater()
+            updater = _updater(solver)
             if updater is not None:
                 updater()  # the copies at the step's end positions
             ae.compute(solver.t, solver.dt)
@@ -217,11 +229,7 @@ class SimpleRemesher(Tool):
         if solver.comm.size > 1:
             raise NotImplementedError("SimpleRemesher runs in serial runs only in psph (a "
                                       "particle's point can lie on another rank)")
-        arrays = {pa.name: pa for pa in solver.particles}
-        if array_name not in arrays:
-            raise ValueError(f"SimpleRemesher: no particle array {array_name!r} (arrays: "
-                             f"{sorted(arrays)})")
-        arr = arrays[array_name]
+        arr = _array_named(solver, array_name, "SimpleRemesher")
         props = [props] if isinstance(props, str) else list(props)
         missing = [p for p in props if p not in arr.properties]
         if missing:
@@ -290,3 +298,93 @@ class SimpleRemesher(Tool):
             arr.properties[p][:n] = v
         if integ is not None:
             integ.update_domain()  # the copies and cells follow
+
+
+class DensityCorrection(Tool):
+    r"""Reinitialise the density of some arrays every ``freq`` steps, as
+    PySPH's ``pysph.solver.tools.DensityCorrection``.
+
+    After every ``freq``-th step each named array's density is filtered over
+    the array's own particles (each array is its only source) with an
+    equation of :mod:`psph.sph.wc.density_correction`: the zeroth-order
+    Shepard filter (``corr='shepard'``, :class:`ShepardFilter`),
+
+    .. math::
+
+        \rho_a = \frac{\sum_b m_b W_{ab}}{\sum_b \frac{m_b}{\rho_b} W_{ab}},
+
+    or the first-order moving-least-squares filter in 2D or 3D
+    (``'mls2d_1'``, ``'mls3d_1'``: :class:`MLSFirstOrder2D`,
+    :class:`MLSFirstOrder3D`), with the densities before the filter (copied
+    to ``rhotmp``, which the arrays get) on the right-hand side.
+
+    Unlike PySPH's tool, whose evaluator has no periodic domain, it sums
+    over the periodic ghosts and, under MPI, the other ranks' particles: the
+    filter sees the neighbours the equations see, and a run gives the same
+    result on any number of ranks.
+
+    Parameters
+    ----------
+    app
+        The application (its solver set up: create the tool in
+        ``create_tools``).
+    arr_names
+        The arrays whose density is reinitialised.
+    corr
+        ``'shepard'``, ``'mls2d_1'`` or ``'mls3d_1'``.
+    freq
+        Filter after every ``freq``-th step (0: never).
+    kernel
+        The kernel (a class, made with the solver's dimension, as PySPH
+        takes it, or an instance); None: the solver's kernel.
+    """
+
+    KINDS = ("shepard", "mls2d_1", "mls3d_1")
+
+    def __init__(self, app: Any, arr_names: list[str], corr: str = "shepard",
+                 freq: int = 10, kernel: Any = None) -> None:
+        if corr not in self.KINDS:
+            raise ValueError(f"DensityCorrection: corr must be one of {self.KINDS}, got "
+                             f"{corr!r}")
+        solver = app.solver
+        self.dim = solver.dim
+        need = {"mls2d_1": 2, "mls3d_1": 3}.get(corr)
+        if need is not None and self.dim != need:
+            raise ValueError(f"DensityCorrection: corr={corr!r} is for {need}D runs; this "
+                             f"run is {self.dim}D")
+        if isinstance(arr_names, str):
+            arr_names = [arr_names]
+        self.solver = solver
+        self.names = list(arr_names)
+        self.arrs = [_array_named(solver, n, "DensityCorrection") for n in self.names]
+        self.corr = corr
+        self.freq = int(freq)
+        self.kernel = kernel(dim=self.dim) if isinstance(kernel, type) else kernel
+        self.count = 1
+        self._eval: Any = None
+
+    def _evaluator(self) -> Any:
+        from ..sph.equation import Group
+        from ..sph.wc.density_correction import MLSFirstOrder2D, MLSFirstOrder3D, ShepardFilter
+
+        if self._eval is None:
+            filt = {"shepard": ShepardFilter, "mls2d_1": MLSFirstOrder2D,
+                    "mls3d_1": MLSFirstOrder3D}[self.corr]
+            for arr in self.arrs:
+                if "rhotmp" not in arr.properties:
+                    arr.add_property("rhotmp")
+            # real=False: the copies take rhotmp from their own density.
+            groups = [Group([filt(n, [n]) for n in self.names], real=False)]
+            self._eval = _solver_evaluator(self.solver, groups, self.kernel)
+        return self._eval
+
+    def post_step(self, solver: Any) -> None:
+        if self.freq > 0 and self.count % self.freq == 0:
+            ae = self._evaluator()
+            updater = _updater(solver)
+            if updater is not None:
+                updater()  # the copies at the step's end
+            ae.compute(solver.t, solver.dt)
+            if updater is not None:
+                updater()  # the copies carry the new densities
+        self.count += 1
