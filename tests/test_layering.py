@@ -41,6 +41,8 @@ EXCEPTIONS = {
         "PySPH's API: Scheme.configure_solver() makes the Solver a scheme runs with",
     ("sph/wc/shift.py", "psph.solver.tools"):
         "PySPH's path: pysph.sph.wc.shift.ShiftPositions is a solver tool (psph.solver.tools)",
+    ("solver/tools.py", "psph.tools.interpolator"):
+        "PySPH's path: pysph.solver.tools.SimpleRemesher interpolates with tools.interpolator",
 }
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 from typing import Sequence, Union
 
 from .equation import Equation
+from .pair_helpers import monaghan_pi
 
 __all__ = [
     "SummationDensity", "ContinuityEquation", "IsothermalEOS", "BodyForce",
@@ -69,6 +70,12 @@ class ContinuityEquation(Equation):
     def loop(self, d_idx, s_idx, d_arho, s_m, DWIJ, VIJ):
         vijdotdwij = DWIJ[0] * VIJ[0] + DWIJ[1] * VIJ[1] + DWIJ[2] * VIJ[2]
         d_arho[d_idx] += s_m[s_idx] * vijdotdwij
+
+    def loop_pair(self, d_idx, s_idx, d_arho, s_arho, d_m, s_m, DWIJ, VIJ):
+        # v_ji . grad_j W_ji = v_ij . grad_i W_ij: one product for both.
+        vijdotdwij = DWIJ[0] * VIJ[0] + DWIJ[1] * VIJ[1] + DWIJ[2] * VIJ[2]
+        d_arho[d_idx] += s_m[s_idx] * vijdotdwij
+        s_arho[s_idx] += d_m[d_idx] * vijdotdwij
 
 
 class IsothermalEOS(Equation):
@@ -176,14 +183,14 @@ class MonaghanArtificialViscosity(Equation):
         d_av[d_idx] = 0.0
         d_aw[d_idx] = 0.0
 
+    def _get_helpers_(self):
+        return [monaghan_pi]
+
     def loop(self, d_idx, s_idx, d_cs, d_au, d_av, d_aw, s_m, s_cs,
              VIJ, XIJ, HIJ, R2IJ, RHOIJ1, EPS, DWIJ):
         vijdotxij = VIJ[0] * XIJ[0] + VIJ[1] * XIJ[1] + VIJ[2] * XIJ[2]
-        piij = 0.0
-        if vijdotxij < 0.0:
-            cij = 0.5 * (d_cs[d_idx] + s_cs[s_idx])
-            muij = HIJ * vijdotxij / (R2IJ + EPS)
-            piij = (-self.alpha * cij * muij + self.beta * muij * muij) * RHOIJ1
+        piij = monaghan_pi(vijdotxij, 0.5 * (d_cs[d_idx] + s_cs[s_idx]), HIJ, R2IJ, EPS,
+                           self.alpha, self.beta, RHOIJ1)
         tmp = -s_m[s_idx] * piij
         d_au[d_idx] += tmp * DWIJ[0]
         d_av[d_idx] += tmp * DWIJ[1]
@@ -223,6 +230,19 @@ class XSPHCorrectionForLeapFrog(Equation):
         d_ax[d_idx] += tmp * VIJ[0]
         d_ay[d_idx] += tmp * VIJ[1]
         d_az[d_idx] += tmp * VIJ[2]
+
+    def loop_pair(self, d_idx, s_idx, d_m, s_m, d_ax, d_ay, d_az, s_ax, s_ay, s_az, WIJ,
+                  RHOIJ1, VIJ):
+        # W and the mean density are symmetric, v_ji = -v_ij (each side's
+        # factor computed as loop computes it, so the sums are loop's).
+        tmpi = -self.eps * s_m[s_idx] * WIJ * RHOIJ1
+        tmpj = -self.eps * d_m[d_idx] * WIJ * RHOIJ1
+        d_ax[d_idx] += tmpi * VIJ[0]
+        d_ay[d_idx] += tmpi * VIJ[1]
+        d_az[d_idx] += tmpi * VIJ[2]
+        s_ax[s_idx] -= tmpj * VIJ[0]
+        s_ay[s_idx] -= tmpj * VIJ[1]
+        s_az[s_idx] -= tmpj * VIJ[2]
 
 
 class XSPHCorrection(XSPHCorrectionForLeapFrog):
