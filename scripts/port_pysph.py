@@ -76,10 +76,12 @@ first = load(files[0])
 out = {{"__file__": np.array(files[-1]), "__t__": np.array(float(data["solver_data"]["t"]))}}
 for name, pa in data["arrays"].items():
     props = set(pa.properties)
-    # what the file holds (load gives the others their defaults)
-    stored = set(pa.output_property_arrays or props) | {{"gid"}}
+    # what the file holds (load gives the others their defaults): compared
+    # only where both files hold it
+    stored = sorted(set(pa.output_property_arrays or props) & props)
+    out["__stored__/" + name] = np.array(stored)
     for p in {props} + ("gid",):
-        if p in props and p in stored:
+        if p in props:
             out[name + "/" + p] = np.asarray(pa.get(p, only_real_particles=True))
     p0 = first["arrays"][name]
     for p in ("x", "y", "z", "gid"):
@@ -261,9 +263,12 @@ def compare(npz_a: str, npz_b: str) -> tuple[float | None, str]:
     keys = [k for k in a.files if not k.startswith("__") and not k.endswith("/gid")]
     perms: dict[str, np.ndarray | None] = {}
     for k in keys:
+        name, prop = k.split("/", 1)
+        if any(f"__stored__/{name}" in f.files and prop not in f[f"__stored__/{name}"]
+               for f in (a, b)):
+            continue  # not in one of the output files
         if k not in b.files:
             return float("inf"), f"{k} missing in psph"
-        name = k.split("/")[0]
         if name not in perms:
             perms[name] = _match(a, b, name)
         va, vb = a[k], b[k]
@@ -339,7 +344,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-pysph", action="store_true",
                     help="run only psph; use PySPH's cached results where there are any")
     ap.add_argument("--refresh-pysph", action="store_true",
-                    help="run PySPH again instead of using its cached results")
+                    help="run PySPH again for the selected examples (and the unit "
+                         "tests, unless --no-tests) instead of using its cached results")
     ap.add_argument("--tol", type=float, default=1e-8,
                     help="largest relative difference that counts as agreeing")
     ap.add_argument("--markdown", default=None, help="also write the tables to this file")
@@ -359,7 +365,8 @@ def main(argv: list[str] | None = None) -> int:
     os.makedirs(work, exist_ok=True)
     cache_file = os.path.join(work, "pysph_results.json")
     cache: dict[str, Any] = {}
-    if os.path.exists(cache_file) and not o.refresh_pysph:
+    # --refresh-pysph runs again what this run selects; the rest stays cached
+    if os.path.exists(cache_file):
         with open(cache_file) as fh:
             cache = json.load(fh)
     env = dict(os.environ)
@@ -396,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
             key = f"{label}@{o.steps}"
             tag = ex.replace(os.sep, "__")[:-3] + "".join("_" + a.strip("-") for a in extra)
             ref_missing = {"ok": False, "error": "not run (--no-pysph)", "npz": None}
-            if key not in cache and not o.no_pysph:
+            if (key not in cache or o.refresh_pysph) and not o.no_pysph:
                 cache[key] = run_example(o.pysph_python, os.path.join(root, "examples", ex),
                                          "pysph", os.path.join(work, "runs", "pysph", tag),
                                          o.steps, o.timeout, env, extra)
