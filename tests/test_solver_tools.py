@@ -80,3 +80,46 @@ def test_density_correction_errors():
         DensityCorrection(app, ["fluid"], corr="mls3d_1")
     with pytest.raises(ValueError, match="DensityCorrection: no particle array 'water'"):
         DensityCorrection(app, ["fluid", "water"])
+
+
+@pytest.mark.mpi
+def test_density_correction_on_ranks_equals_serial():
+    """Under MPI the filter sums over the other ranks' particles too (their
+    halo copies carry the density although the solver's equations would not
+    send it): the result equals the serial tool's by gid."""
+    from psph.parallel.communicator import get_communicator
+    from psph.parallel.manager import ParallelManager
+    from psph.parallel.periodic import PeriodicBox
+    from psph.parallel.testing import assert_all_ranks, gather_particles
+
+    comm = get_communicator()
+    serial = square("fluid", 0.5, 4)
+    app = app_over([serial])
+    DensityCorrection(app, ["fluid"], freq=1, kernel=QuinticSpline).post_step(app.solver)
+
+    pa = square("fluid", 0.5, 4)
+    if comm.rank != 0:
+        pa.remove_particles(np.arange(pa.get_number_of_particles()))
+    kernel = QuinticSpline(dim=2)
+    box = PeriodicBox(xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0, periodic_in_x=True,
+                      periodic_in_y=True)
+    pm = ParallelManager([pa], dim=2, radius_scale=kernel.radius_scale, comm=comm,
+                         domain=box, halo_props={"fluid": ["m"]})
+    pm.distribute()
+    nnps = LinkedListNNPS(2, [pa], radius_scale=kernel.radius_scale)
+    solver = SimpleNamespace(comm=comm, parallel_manager=pm, particles=[pa], kernel=kernel,
+                             dim=2, nnps=nnps, t=0.0, dt=1e-3)
+    DensityCorrection(SimpleNamespace(solver=solver), ["fluid"], freq=1).post_step(solver)
+    out = gather_particles(pm, props=["rho"])
+    problems = []
+    if comm.size > 1 and pa.get_number_of_particles() == pa.num_real_particles:
+        problems.append("no halo copies: the test would not exercise them")
+    if out is not None:
+        n = serial.num_real_particles
+        want = serial.rho[:n][np.argsort(serial.gid[:n])]
+        got = out["fluid"].properties["rho"]
+        if got.shape != want.shape:
+            problems.append(f"rho: {got.shape} particles, serial {want.shape}")
+        elif not np.allclose(got, want, rtol=1e-12, atol=0):
+            problems.append(f"rho differs from serial by {np.max(np.abs(got - want))}")
+    assert_all_ranks(comm, problems, "DensityCorrection on ranks")
