@@ -179,6 +179,10 @@ class Integrator:
     def one_timestep(self, t: float, dt: float) -> None:
         """Predict, evaluate at the half step, correct (see :class:`PECIntegrator`)."""
         self.initialize()
+        self._predict_evaluate_correct(t, dt)
+
+    def _predict_evaluate_correct(self, t: float, dt: float) -> None:
+        """``stage1`` to the half step, an evaluation there, ``stage2``."""
         self.stage1()
         self.update_domain()
         self.do_post_stage(0.5 * dt, 1)
@@ -267,13 +271,7 @@ class EPECIntegrator(Integrator):
     def one_timestep(self, t: float, dt: float) -> None:
         self.initialize()
         self.compute_accelerations(t)
-        self.stage1()
-        self.update_domain()
-        self.do_post_stage(0.5 * dt, 1)
-        self.compute_accelerations(t + 0.5 * dt)
-        self.stage2()
-        self.update_domain()
-        self.do_post_stage(dt, 2)
+        self._predict_evaluate_correct(t, dt)
 
 
 class PECTransportIntegrator(Integrator):
