@@ -77,6 +77,20 @@ class SourceLoop:
     calls: list[Call]
     symbols: set[str]
     loop_all: list[Call] = field(default_factory=list)
+    #: the ``loop_pair`` methods, one per call of ``calls`` (in the same
+    #: order), when the source is the destination array and every equation
+    #: of the loop has one (see :func:`_symmetry`)
+    pair_calls: list[Call] = field(default_factory=list)
+    #: why the loop is not evaluated once per pair ("" when it is, or when
+    #: no equation of it has a ``loop_pair``)
+    not_symmetric: str = ""
+
+    @property
+    def symmetric(self) -> bool:
+        """True when each pair of local particles is evaluated once, by the
+        ``loop_pair`` methods (halo and ghost copies still go through
+        ``loop``, from the local particle's side)."""
+        return bool(self.pair_calls) and not self.not_symmetric
 
 
 @dataclass
@@ -194,13 +208,16 @@ def _describe_pass(p: Pass, objects: list[Any]) -> str:
         s += f" [{names(p.calls)}]"
     for sl in p.sources:
         all_ = f" loop_all [{names(sl.loop_all)}]" if sl.loop_all else ""
-        s += f" <- {sl.source!r}{all_} [{names(sl.calls)}] symbols {sorted(sl.symbols)}"
+        pair = " pairwise" if sl.symmetric else \
+            f" (not pairwise: {sl.not_symmetric})" if sl.not_symmetric else ""
+        s += (f" <- {sl.source!r}{all_} [{names(sl.calls)}]{pair} "
+              f"symbols {sorted(sl.symbols)}")
     return s
 
 
 class _Builder:
     def __init__(self, particles: Sequence[ParticleArray], kernel: Any, dim: int,
-                 add_properties: bool):
+                 add_properties: bool, symmetric: bool = True):
         self.arrays = {pa.name: pa for pa in particles}
         if len(self.arrays) != len(particles):
             raise ValueError("particle arrays must have distinct names")
@@ -212,6 +229,7 @@ class _Builder:
         if dim not in (1, 2, 3):
             raise ValueError(f"dim must be 1, 2 or 3, got {dim!r}")
         self.add_properties = add_properties
+        self.symmetric = symmetric
         self.props: dict[str, dict[str, str]] = {n: {} for n in self.arrays}
         self.constants: dict[str, dict[str, str]] = {n: {} for n in self.arrays}
         self.objects: list[Any] = []
@@ -464,11 +482,23 @@ class _Builder:
                     sl = src_loops.setdefault(s, SourceLoop(s, [], set()))
                     sl.calls.append(call)
                     sl.symbols |= expand_symbols(args)
+                    if s == dest and self.symmetric and _has(eq, "loop_pair"):
+                        pair = self.translate(idx, "loop_pair", dest, s, f"_{s}")
+                        _check_pair_method(eq, call, pair)
+                        sl.pair_calls.append(pair)
+                        sl.symbols |= expand_symbols(method_arguments(eq.loop_pair))
             for idx, eq in eqs:
                 if _has(eq, "post_loop"):
                     post.calls.append(self.translate(idx, "post_loop", dest, None, ""))
                 if _has(eq, "reduce"):
                     reducers.append(idx)
+            for _, eq in eqs:
+                if _has(eq, "loop_pair") and not callable(getattr(eq, "loop", None)):
+                    raise CodeGenerationError(
+                        f"{eq.__class__.__name__} has loop_pair but no loop: loop is the "
+                        "reference and the fallback (pairs with halo or ghost copies, "
+                        "real=False groups, OpenMP), so an equation with loop_pair needs "
+                        "both")
             nbr.sources = list(src_loops.values())
             for sl in nbr.sources:
                 owner = self.objects[(sl.loop_all + sl.calls)[0].obj_index]
@@ -490,6 +520,9 @@ class _Builder:
                     passes.append(p)
         for p in passes:
             _analyse(p, self.dim)
+            for sl in p.sources:
+                if sl.pair_calls:
+                    sl.not_symmetric = _symmetry(sl, p, group, self.objects)
         return GroupPlan(group, passes, reducers)
 
     def stage_plan(self, steppers: Mapping[str, Any], stages: Sequence[str]
@@ -528,6 +561,62 @@ def _analyse(p: Pass, dim: int) -> None:
         props.update(properties_read(sl.symbols, dim))
     p.copy_reads = set() if p.real else {a[2:] for c in p.all_calls() for a in c.args
                                          if a.startswith("d_") and a != "d_idx"}
+
+
+def _check_pair_method(eq: Any, loop: Call, pair: Call) -> None:
+    """Check that ``eq.loop_pair`` declares a symmetric pair evaluation: it
+    takes both particles and adds to the same properties as ``loop``, on
+    both of them."""
+    owner = eq.__class__.__name__
+    for a in ("d_idx", "s_idx"):
+        if a not in pair.args:
+            raise CodeGenerationError(f"{owner}.loop_pair must take d_idx and s_idx (it "
+                                      "adds the pair's contribution to both particles)")
+    d_writes = {w[2:] for w in pair.func.written if w.startswith("d_")}
+    s_writes = {w[2:] for w in pair.func.written if w.startswith("s_")}
+    for prop in sorted(d_writes ^ s_writes):
+        have, lack = ("d_", "s_") if prop in d_writes else ("s_", "d_")
+        raise CodeGenerationError(
+            f"{owner}.loop_pair writes {have}{prop} but not {lack}{prop}: a pair method "
+            "adds the pair's contribution to both particles (or declare no loop_pair)")
+    loop_writes = {w[2:] for w in loop.func.written if w.startswith("d_")}
+    if d_writes != loop_writes:
+        raise CodeGenerationError(
+            f"{owner}.loop_pair writes {sorted(d_writes)} on each particle but {owner}.loop "
+            f"writes {sorted(loop_writes)}: the pair method must add to the same properties "
+            "as loop")
+
+
+def _symmetry(sl: SourceLoop, p: Pass, group: Group, objects: list[Any]) -> str:
+    """Why the source loop ``sl`` of pass ``p`` (its own destination array)
+    cannot be evaluated once per pair, or "" when it can.
+
+    The pairwise walk adds to each particle in the order of the per-particle
+    one: the particle's pairs come in the order its own walk meets them
+    (see :meth:`psph.codegen.cython_writer.CythonWriter.pairwise_function`),
+    and the pass's other source loops run after them. So what a particle
+    reads of its own properties is what it read before. What a pair reads of
+    the *other* particle is not: that one's sums are partial at a different
+    point. So the loop can be pairwise when the group is ``real=True`` (a
+    ``real=False`` group also sums on the copies), there is no ``loop_all``,
+    every equation of the loop has a ``loop_pair``, and no ``loop`` writes
+    its source particles or reads there a property the pass writes."""
+    if not group.real:
+        return "real=False group"
+    if p.has_loop_all:
+        return "loop_all in the pass"
+    with_pair = {c.obj_index for c in sl.pair_calls}
+    for c in sl.calls:
+        owner = objects[c.obj_index].__class__.__name__
+        if c.obj_index not in with_pair:
+            return f"{owner} has no loop_pair"
+        if any(w.startswith("s_") for w in c.func.written):
+            return f"{owner}.loop writes its sources"
+        partial = sorted(a for a in c.args if a.startswith("s_") and a[2:] in p.writes)
+        if partial:
+            return (f"{owner}.loop reads {', '.join(partial)}, which the pass writes (a "
+                    "neighbour's sum would be read part-way at another point)")
+    return ""
 
 
 def _callees_first(helpers: Sequence[Any], owner: str) -> list[Any]:
@@ -635,7 +724,8 @@ def _written(passes: Sequence[Pass], arrays: Mapping[str, ParticleArray]
 
 def build_plan(particles: Sequence[ParticleArray], groups: Sequence[Group], kernel: Any,
                dim: int, steppers: Mapping[str, Any] | None = None,
-               stages: Sequence[str] = (), add_properties: bool = False) -> ModulePlan:
+               stages: Sequence[str] = (), add_properties: bool = False,
+               symmetric: bool = True) -> ModulePlan:
     """Check equations against the arrays and describe the loops to generate.
 
     Parameters
@@ -655,8 +745,12 @@ def build_plan(particles: Sequence[ParticleArray], groups: Sequence[Group], kern
         Names of the stepper methods to compile (``initialize``, ``stage1``...).
     add_properties
         Add missing properties (as zero doubles) instead of raising.
+    symmetric
+        Evaluate the pairs of a destination array with itself once per pair
+        where the equations have ``loop_pair`` (see :class:`SourceLoop`);
+        False always uses ``loop`` from each particle's side.
     """
-    b = _Builder(particles, kernel, dim, add_properties)
+    b = _Builder(particles, kernel, dim, add_properties, symmetric)
     kernel_functions = b.translate_kernel()
     gplans = [b.group_plan(i, g) for i, g in enumerate(groups)]
     stage_passes = b.stage_plan(steppers or {}, stages)
