@@ -38,31 +38,35 @@ quintic kernel with h = 1.3 dx, the predictor-corrector integrator with an
 adaptive step. (Monaghan's tensile correction, ``--tensile-correction``,
 blew up at t = 1.2 s at the default resolution: a particle behind the box
 expanded to a hundredth of the water's density.)
-Walls and the box (``--wall``, default ``dynamic``) are dynamic boundary
-particles with the Hughes & Graham correction (walls never pull: a wall's
-density never falls below rho0, also the density the time step integrates,
+Walls and the box (``--wall``, default ``adami``) are the generalised walls
+of Adami, Hu & Adams (2012) as in the 2D dam break
+(:func:`dam_break.adami_wcsph_equations`): the wall pressure extrapolated
+from the fluid with the hydrostatic term, the wall density from it, the
+walls among the density diffusion's sources, walls that never pull
+(``--no-clamp`` lets them), the artificial viscosity against them through
+free-slip ghost velocities (``--slip``, default ``free``; the normals from
+:func:`wall_normals`), so that it damps only the motion towards a wall,
+and the walls' safety net (a fluid particle more than a quarter spacing
+past a wall's face is pushed back). They are the default on the 6 s runs
+of docs/accuracy.md: no particle through a wall or into the box at any
+output, the water reaches the box sooner, its impact is no acoustic spike,
+and the water heights are closer to the experiment's than with dynamic
+walls. Without the viscosity against them (``--wall-alpha 0``) Adami
+walls push by pressure only, and spray, whose pressure is zero (no
+tension), meets a wall whose extrapolated pressure is zero too and goes
+through it.
+``--wall dynamic`` gives dynamic boundary particles with the Hughes &
+Graham correction (walls never pull: a wall's density never falls below
+rho0, also the density the time step integrates,
 :class:`~psph.sph.integrator_step.WCSPHClampedBoundaryStep`; with
 ``--no-clamp`` only the pressure is clamped, the deficit left by water
 moving off a wall accumulates, and fluid particles sink into the box),
-pushing by pressure only: the artificial viscosity acts between fluid particles and
-not against them (``--wall-alpha`` defaults to 0 with them). Against dynamic
-walls it is a no-slip friction of kinematic viscosity nu = alpha h c0 / 10
-(0.043 m^2/s at the default, some 40,000 times water's) that braked the
-water along the floor and damped the sloshing waves out.
-``--wall adami`` gives the generalised walls of Adami, Hu & Adams (2012)
-as in the 2D dam break (:func:`dam_break.adami_wcsph_equations`): the wall
-pressure extrapolated from the fluid with the hydrostatic term, the wall
-density from it, the walls among the density diffusion's sources, walls
-that never pull (``--no-clamp`` lets them), and the artificial viscosity
-against them through free-slip ghost velocities (``--slip``, default
-``free``; the normals from :func:`wall_normals`), so that it damps only
-the motion towards a wall. With them the water reaches the box sooner and
-its impact is no acoustic spike, but particles creep through the floor: at
-the default resolution one fell out of the tank at t = 3.4 s and stopped
-the run, so they are not the default (docs/accuracy.md has both, measured).
-Without the viscosity against them (``--wall-alpha 0``) Adami walls push
-by pressure only, and spray, whose pressure is zero (no tension), meets a
-wall whose extrapolated pressure is zero too and goes through it.
+pushing by pressure only: the artificial viscosity acts between fluid
+particles and not against them (``--wall-alpha`` defaults to 0 with them).
+Against dynamic walls it is a no-slip friction of kinematic viscosity
+nu = alpha h c0 / 10 (0.043 m^2/s at the default, some 40,000 times
+water's) that braked the water along the floor and damped the sloshing
+waves out.
 ``--c0`` sets the speed of sound (the impact peak of dynamic walls scales
 with it). The model leaves out the air (which cushions the impacts in the
 experiment) and the gate.
@@ -307,7 +311,7 @@ class DamBreak3D(Scene):
                                 "box)")
         group.add_argument("--tensile-correction", action="store_true",
                            help="add Monaghan's (2000) tensile correction (dynamic walls)")
-        add_wall_options(group, wall="dynamic", slip="free", clamp=True,
+        add_wall_options(group, wall="adami", slip="free", clamp=True,
                          slip_help="Adami walls with --wall-alpha > 0: free-slip (the "
                                    "viscosity damps only the motion towards a wall) or "
                                    "no-slip ghost velocities (a wall friction)",

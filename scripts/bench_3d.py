@@ -57,8 +57,10 @@ def baseline_rss_mib() -> float:
 
 def run_psph(dx: float, nranks: int, steps: int, workdir: str) -> dict:
     out = os.path.join(workdir, f"psph_dx{dx}_n{nranks}")
+    # Dynamic walls, the wall treatment of PySPH's dam_break_3d.py, so that the
+    # two codes run the same physics (psph's default is Adami walls).
     cmd = [sys.executable, EXAMPLE, "-q", "--no-plot", "--no-progress", "--dx", str(dx),
-           "--max-steps", str(steps), "--pfreq", str(steps), "-d", out]
+           "--max-steps", str(steps), "--pfreq", str(steps), "--wall", "dynamic", "-d", out]
     cmd = mpiexec_command(nranks) + cmd
     env = dict(os.environ)
     env.pop("PSPH_NO_MPI", None)

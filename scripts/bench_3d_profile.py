@@ -42,8 +42,10 @@ def profile(dx: float, steps: int, reorder: bool, workdir: str) -> dict:
     from dam_break_3d import DamBreak3D
 
     app = DamBreak3D()
+    # Dynamic walls: the walls of the profile in docs/performance.md (and of
+    # PySPH's scene); psph's default is Adami walls.
     app.setup(["-q", "--no-plot", "--no-progress", "--disable-output", "--dx", str(dx),
-               "--max-steps", str(steps), "-d", workdir])
+               "--max-steps", str(steps), "--wall", "dynamic", "-d", workdir])
     solver = app.solver
     ae = solver.integrator.acceleration_eval
     binning = [0.0]

@@ -76,6 +76,6 @@ def test_the_scenes_share_their_wall_options_with_their_own_defaults():
         ("adami", "no", False, False)
     assert options("dam_break_lobovsky", "DamBreakLobovsky") == ("adami", "free", False, None)
     assert options("dam_break_lobovsky", "DamBreakLobovsky", "--clamp")[2] is True
-    assert options("dam_break_3d", "DamBreak3D") == ("dynamic", "free", True, None)
+    assert options("dam_break_3d", "DamBreak3D") == ("adami", "free", True, None)
     assert options("dam_break_3d", "DamBreak3D", "--wall", "adami", "--slip", "no")[:2] == \
         ("adami", "no")

@@ -112,7 +112,7 @@ def test_adami_walls_are_the_2d_dam_breaks_in_3d():
     """``--wall adami`` gives dam_break.py's Adami walls with gravity along
     z, the walls among the density diffusion's sources, and the artificial
     viscosity against them through free-slip ghost velocities (it damps
-    only the motion towards a wall); the default dynamic boundary
+    only the motion towards a wall) (the default); dynamic boundary
     particles push by pressure only."""
     def equations(*args):
         app = db3d.DamBreak3D(fname="x")
@@ -131,7 +131,8 @@ def test_adami_walls_are_the_2d_dam_breaks_in_3d():
     pressure_only = str(equations("--wall", "adami", "--wall-alpha", "0"))
     assert "SolidWallArtificialViscosity" not in pressure_only
     assert "WallVelocity" not in pressure_only
-    dynamic = equations()
+    dynamic = equations("--wall", "dynamic")
+    assert str(equations()) == str(adami)  # Adami walls are the default
     assert "TaitEOSHGCorrection" in str(dynamic) and "SolidWallPressureBC" not in str(dynamic)
     assert [e for e in dynamic if e[0] == "MomentumEquation"] == [
         ("MomentumEquation", ["fluid"], -db3d.G), ("MomentumEquation", ["boundary"], 0.0)]
@@ -140,17 +141,18 @@ def test_adami_walls_are_the_2d_dam_breaks_in_3d():
 
 
 def test_dynamic_walls_clamp_the_density_the_step_integrates():
-    """The default dynamic walls' density never falls below rho0 in the time
-    step either (the deficit left by water moving off the box let the next
-    water sink into it); ``--no-clamp`` gives the plain boundary step."""
+    """Dynamic walls' density never falls below rho0 in the time step either
+    (the deficit left by water moving off the box let the next water sink
+    into it); ``--no-clamp`` gives the plain boundary step."""
     def boundary_stepper(*args):
         app = db3d.DamBreak3D(fname="x")
         app._parse(["--dx", "0.08", *args])
         return app.create_solver().integrator.steppers.get("boundary")
 
-    assert repr(boundary_stepper()) == "WCSPHClampedBoundaryStep(rho_ref=1000.0)"
-    assert repr(boundary_stepper("--no-clamp")) == "WCSPHBoundaryStep()"
-    assert boundary_stepper("--wall", "adami") is None
+    assert repr(boundary_stepper("--wall", "dynamic")) == \
+        "WCSPHClampedBoundaryStep(rho_ref=1000.0)"
+    assert repr(boundary_stepper("--wall", "dynamic", "--no-clamp")) == "WCSPHBoundaryStep()"
+    assert boundary_stepper() is None  # the default Adami walls do not move
 
 
 def test_wall_normals_point_into_the_water():

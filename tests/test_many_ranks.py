@@ -26,8 +26,8 @@ from psph.solver import io
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "examples", "dam_break_3d.py")
-#: the Adami walls (ghost velocities, wall normals, the walls' pressure from
-#: the fluid across the ranks); the default dynamic walls run in
+#: the Adami walls, the default (ghost velocities, wall normals, the walls'
+#: pressure from the fluid across the ranks); dynamic walls run in
 #: test_parallel_dam_break_3d
 ARGS = ["-q", "--no-plot", "--dx", "0.08", "--max-steps", "8", "--pfreq", "8",
         "--wall", "adami"]

@@ -12,9 +12,10 @@ from psph.parallel.communicator import get_communicator
 from psph.solver import io
 from psph.solver.probes import read_probes
 
-#: a short run of a coarse scene (about 10,000 particles)
+#: a short run of a coarse scene (about 10,000 particles), dynamic walls (the
+#: default Adami walls run on 1, 4 and 12 ranks in test_many_ranks)
 ARGS = ["--no-plot", "--dx", "0.08", "--max-steps", "12", "--pfreq", "6",
-        "--probe-interval", "0"]
+        "--probe-interval", "0", "--wall", "dynamic"]
 
 
 @pytest.mark.mpi
