@@ -270,8 +270,14 @@ class OneStageRigidBodyStep(_PrescribedMotionStep):
     With a one-stage integrator (``EulerIntegrator``) it never moves.
     """
 
-    def stage2(self, d_idx, d_x, d_y, d_z, d_u, d_v, d_w, d_u0, d_v0, d_w0, d_au, d_av,
-               d_aw, dt):
+    def stage1(self, d_idx, d_x, d_y, d_z, d_x0, d_y0, d_z0, d_u, d_v, d_w, d_u0, d_v0,
+               d_w0, d_au, d_av, d_aw, dt):
+        # The boundary waits for the half-step evaluation. Both stages take
+        # PySPH's arguments, in its order, for scripts that call them.
+        pass
+
+    def stage2(self, d_idx, d_x, d_y, d_z, d_x0, d_y0, d_z0, d_u, d_v, d_w, d_u0, d_v0,
+               d_w0, d_au, d_av, d_aw, dt):
         d_u[d_idx] += dt * d_au[d_idx]
         d_v[d_idx] += dt * d_av[d_idx]
         d_w[d_idx] += dt * d_aw[d_idx]
