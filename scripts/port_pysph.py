@@ -58,9 +58,14 @@ NOT_EXAMPLES = {"run.py", "gas_dynamics/riemann_solver.py", "gas_dynamics/rieman
 #: Properties compared between the two runs.
 COMPARED = ("x", "y", "z", "u", "v", "w", "rho", "p", "m", "h")
 
-#: PySPH's example directories whose physics psph does not have (see the README).
+#: PySPH's example directories and scripts whose physics psph does not have
+#: (see the README): the four scripts at the end float rigid bodies
+#: (sphysics cases 6 and 8) or need inlets and outlets (the flow past a
+#: cylinder, and the packed variant that imports it).
 OUT_OF_SCOPE = ("gas_dynamics/", "shallow_water/", "solid_mech/", "rigid_body/",
-                "surface_tension/", "trivial_inlet_outlet.py")
+                "surface_tension/", "trivial_inlet_outlet.py",
+                "sphysics/case6.py", "sphysics/case8.py", "flow_past_cylinder_2d.py",
+                "fpc_with_packed_cylinder.py")
 
 PREFIX = re.compile(r"\bpysph\b")
 
