@@ -205,7 +205,9 @@ def wall_normals(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
     """Unit normals (n, 3) into the water for wall particles: outside the
     tank, towards the nearest point of the tank (diagonal in its corners);
     inside the box, out of its nearest face (the sum of the nearest ones on
-    an edge or a corner). The free-slip ghost velocities read them."""
+    an edge or a corner; half-way between two opposite faces, the one
+    towards the water column, else the top). The free-slip ghost velocities
+    read them."""
     tank = np.column_stack([np.clip(x, 0.0, TANK[0]) - x, np.clip(y, 0.0, TANK[1]) - y,
                             np.clip(z, 0.0, None) - z])
     # distances to the box's faces and their outward normals (not the floor)
@@ -214,6 +216,15 @@ def wall_normals(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
     faces = np.array([[-1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0], [0, 0, 1]], float)
     nearest = depth <= depth.min(axis=1, keepdims=True) + 1e-9
     box = nearest.astype(float) @ faces
+    # Half-way between two opposite faces (the box's middle plane at some
+    # spacings) the sum vanishes: take one nearest face, the one towards the
+    # water column first, then the top.
+    flat = np.linalg.norm(box, axis=1) < 1e-12
+    if np.any(flat):
+        for k in (1, 4, 0, 3, 2):
+            pick = flat & nearest[:, k]
+            box[pick] = faces[k]
+            flat &= ~pick
     in_box = ~np.any(tank != 0.0, axis=1)
     d = np.where(in_box[:, None], box, tank)
     return d / np.linalg.norm(d, axis=1)[:, None]

@@ -162,6 +162,18 @@ def test_wall_normals_point_into_the_water():
     s = 1 / np.sqrt(3)
     np.testing.assert_allclose(n, [[1, 0, 0], [-np.sqrt(0.5), 0, np.sqrt(0.5)],
                                    [1, 0, 0], [0, 0, 1], [s, -s, s]], atol=1e-12)
+    # Half-way between the box's front and back faces (its middle plane, as
+    # at some spacings), and at its centre: a unit normal still.
+    mid_x = 0.5 * (db3d.BOX_X[0] + db3d.BOX_X[1])
+    mid_y = 0.5 * (db3d.BOX_Y[0] + db3d.BOX_Y[1])
+    n = db3d.wall_normals(np.array([mid_x, mid_x]), np.array([0.45, mid_y]),
+                          np.array([0.05, 0.05]))
+    np.testing.assert_allclose(n, [[1, 0, 0], [1, 0, 0]], atol=1e-12)
+    # Every wall particle of the scene at a coarse spacing has one.
+    app = db3d.DamBreak3D(fname="x")
+    app._parse(["--dx", "0.06"])
+    x, y, z, _, _ = app.wall_particles(None)
+    assert np.allclose(np.linalg.norm(db3d.wall_normals(x, y, z), axis=1), 1.0)
 
 
 def test_experiment_figures():
