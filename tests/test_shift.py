@@ -297,19 +297,32 @@ def test_simple_remesher_puts_particles_back_with_shepard_values():
     app.solver.count = 4
     tool.post_step(app.solver)
     assert calls == ["flush", "stale"]
-    gid = pa.gid[:n]
-    np.testing.assert_array_equal(pa.x[:n], home[gid, 0])
-    np.testing.assert_array_equal(pa.y[:n], home[gid, 1])
-    # Shepard over the periodic images of the drifted state, at the points.
-    dx = home[gid, 0][:, None] - before["x"][None, :]
-    dy = home[gid, 1][:, None] - before["y"][None, :]
-    dx -= np.round(dx)
-    dy -= np.round(dy)
-    w, _ = quintic_w_dwdq(np.hypot(dx, dy), before["h"][None, :] + 0 * dx)
-    for prop in ("u", "rho"):
-        want = (w * before[prop][None, :]).sum(axis=1) / w.sum(axis=1)
-        assert relative_error(pa.properties[prop][:n], want) < 1e-12
-    assert np.abs(pa.u[:n] - before["u"]).max() > 1e-3  # it did change them
+
+    def check_remeshed(before):
+        gid = pa.gid[:n]
+        np.testing.assert_array_equal(pa.x[:n], home[gid, 0])
+        np.testing.assert_array_equal(pa.y[:n], home[gid, 1])
+        # Shepard over the periodic images of the drifted state, at the points.
+        dx = home[gid, 0][:, None] - before["x"][None, :]
+        dy = home[gid, 1][:, None] - before["y"][None, :]
+        dx -= np.round(dx)
+        dy -= np.round(dy)
+        w, _ = quintic_w_dwdq(np.hypot(dx, dy), before["h"][None, :] + 0 * dx)
+        for prop in ("u", "rho"):
+            want = (w * before[prop][None, :]).sum(axis=1) / w.sum(axis=1)
+            assert relative_error(pa.properties[prop][:n], want) < 1e-12
+        assert np.abs(pa.u[:n] - before["u"]).max() > 1e-3  # it did change them
+
+    check_remeshed(before)
+    # A second remesh (the same interpolator), after another drift.
+    pa.x[:n] = (pa.x[:n] + 0.3 * DX * rng.uniform(-1, 1, n)) % 1.0
+    pa.u[:n] += rng.normal(size=n)
+    nnps.update_domain()
+    before = {k: np.array(pa.properties[k][:n]) for k in ("x", "y", "u", "rho", "gid", "h")}
+    app.solver.count = 7
+    tool.post_step(app.solver)
+    assert calls == ["flush", "stale"] * 2
+    check_remeshed(before)
 
 
 def test_simple_remesher_errors_name_the_problem():

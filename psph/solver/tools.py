@@ -286,14 +286,16 @@ class SimpleRemesher(Tool):
         if n and not np.array_equal(self._gids[k], gids):
             raise ValueError(f"SimpleRemesher: array {arr.name!r} has particles that were "
                              f"not there when the remesher was made")
-        x, y, z = (c[k] for c in self._points)
+        # The points stay in gid order: one interpolator for the whole run,
+        # its neighbour search rebuilt over the moved sources each time.
         if self._interp is None:
-            self._interp = Interpolator(self.solver.particles, x=x, y=y, z=z,
+            self._interp = Interpolator(self.solver.particles, x=self._points[0],
+                                        y=self._points[1], z=self._points[2],
                                         kernel=self.kernel, equations=self.equations)
         else:
-            self._interp.set_interpolation_points(x=x, y=y, z=z)
-        values = {p: np.atleast_1d(self._interp.interpolate(p)) for p in self.props}
-        arr.x[:n], arr.y[:n], arr.z[:n] = x, y, z
+            self._interp.update()
+        values = {p: np.atleast_1d(self._interp.interpolate(p))[k] for p in self.props}
+        arr.x[:n], arr.y[:n], arr.z[:n] = (c[k] for c in self._points)
         for p, v in values.items():
             arr.properties[p][:n] = v
         if integ is not None:

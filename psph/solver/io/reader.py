@@ -179,23 +179,26 @@ def load(filename: str | os.PathLike, properties: Sequence[str] | None = None
         The file is not HDF5, not a psph output file, or is damaged; the
         message names the file (and the array and property).
     """
-    path = os.fspath(filename)
-    with _open_output(path, allow_pysph=True) as f:
-        if is_pysph_file(f):
-            out = read_pysph_file(f, path, only=properties)
-            out["arrays"] = {name: _sorted_by_gid(data).to_particle_array()
-                             for name, data in out["arrays"].items()}
-            return out
     return _read_file(filename, lambda group, path: _sorted_by_gid(
-        _read_array(group, path, only=properties)).to_particle_array())
+        _read_array(group, path, only=properties)).to_particle_array(),
+        pysph_properties=properties, allow_pysph=True)
 
 
 def _read_file(filename: str | os.PathLike,
-               read: Callable[[h5py.Group, str], Any]) -> dict[str, Any]:
+               read: Callable[[h5py.Group, str], Any],
+               pysph_properties: Sequence[str] | None = None,
+               allow_pysph: bool = False) -> dict[str, Any]:
     """A file's header (as :func:`load` returns it) and, in ``'arrays'``,
-    name -> ``read(group, path)`` for each of its particle arrays."""
+    name -> ``read(group, path)`` for each of its particle arrays; with
+    ``allow_pysph``, a PySPH file's arrays (``pysph_properties`` of them)
+    sorted by gid instead."""
     path = os.fspath(filename)
-    with _open_output(path) as f:
+    with _open_output(path, allow_pysph=allow_pysph) as f:
+        if allow_pysph and is_pysph_file(f):
+            out = read_pysph_file(f, path, only=pysph_properties)
+            out["arrays"] = {name: _sorted_by_gid(data).to_particle_array()
+                             for name, data in out["arrays"].items()}
+            return out
         out = _read_header(f, path)
         out["arrays"] = {name: read(group, path) for name, group in f["particles"].items()}
     return out
