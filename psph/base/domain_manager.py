@@ -45,6 +45,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ._gather import copy_rows
 from ._motion import motion_since
 from ._scan import finite_range
 from .particle_array import Ghost, Local, ParticleArray
@@ -112,8 +113,9 @@ class DomainManager:
         # Per array name: ghost positions in the array, their originals, shifts,
         # and the gid array object they refer to (replaced on any resize).
         self._ghosts: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, object]] = {}
-        #: per array name: (the ghost index array, the slice or indices it is)
-        self._dest: dict[str, tuple[np.ndarray, slice | np.ndarray]] = {}
+        #: (array name, properties) -> their bytes per particle and shift
+        #: columns, for the compiled copy (see _rows_layout)
+        self._layouts: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
     # PySPH's names for the box and its periodicity.
     xmin = property(lambda self: float(self.lo[0]), doc="lower x bound")
@@ -335,13 +337,14 @@ class DomainManager:
         if not new:
             return
         props = pa.properties
-        for pname, arr in props.items():
-            s = pa.stride[pname]
-            view = arr if s == 1 else arr.reshape(-1, s)
-            view[m:m + new] = view[src]
-        for d, axis in enumerate(_AXES):
-            if axis in props and np.any(shift[:, d]):
-                props[axis][m:m + new] += shift[:, d]
+        names = list(props)
+        widths = np.array([pa.stride[p] * props[p].dtype.itemsize for p in names],
+                          dtype=np.int64)
+        # (a coordinate that no ghost shifts is copied as it is)
+        axes = np.array([_AXES.index(p) if p in _AXES and np.any(shift[:, _AXES.index(p)])
+                         else -1 for p in names], dtype=np.int64)
+        copy_rows([props[p] for p in names], widths, axes, src,
+                  np.arange(m, m + new, dtype=np.int64), np.ascontiguousarray(shift))
         props["tag"][m:m + new] = Ghost
 
     # -- bookkeeping -------------------------------------------------------------
@@ -392,28 +395,26 @@ class DomainManager:
                            f"propert{'y' if len(missing) == 1 else 'ies'} {missing}")
         if ghosts.size == 0:
             return
-        # Ghosts made by update() are one contiguous block unless reordered
-        # (worked out once for each set of ghosts: refreshes come after
-        # every group that changes what the ghosts need).
-        cached = self._dest.get(array_name)
-        if cached is not None and cached[0] is ghosts:
-            dest = cached[1]
-        else:
-            contiguous = ghosts[-1] - ghosts[0] + 1 == ghosts.size and \
-                bool(np.all(np.diff(ghosts) == 1))
-            dest = slice(int(ghosts[0]), int(ghosts[-1]) + 1) if contiguous else ghosts
-            self._dest[array_name] = (ghosts, dest)
-        for pname in props:
-            arr = pa.properties[pname]
-            s = pa.stride[pname]
-            if s == 1:
-                vals = arr[src]
-                if pname in _AXES:
-                    vals += shift[:, _AXES.index(pname)]
-                arr[dest] = vals
-            else:
-                view = arr.reshape(-1, s)
-                view[dest] = view[src]
+        # One compiled call for all the properties (the arithmetic of
+        # ``arr[ghosts] = arr[src] + shift``, bit for bit).
+        widths, axes = self._rows_layout(pa, props)
+        copy_rows([pa.properties[p] for p in props], widths, axes, src, ghosts, shift)
+
+    def _rows_layout(self, pa: ParticleArray, props: list[str]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Bytes per particle and shift column (-1: none) of each property,
+        worked out once per array and list of properties."""
+        key = (pa.name, tuple(props))
+        layout = self._layouts.get(key)
+        if layout is None:
+            layout = (np.array([pa.stride[p] * pa.properties[p].dtype.itemsize
+                                for p in props], dtype=np.int64),
+                      np.array([_AXES.index(p) if p in _AXES else -1 for p in props],
+                               dtype=np.int64))
+            if len(self._layouts) > 64:  # (callers that refresh ever new lists)
+                self._layouts.clear()
+            self._layouts[key] = layout
+        return layout
 
     def permute(self, array_name: str, order: np.ndarray) -> None:
         """Follow ``ParticleArray.reorder(order)`` of array ``array_name`` (new
