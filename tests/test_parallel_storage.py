@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from psph.base.buffers import cache_offset
 from psph.base.utils import get_particle_array
 from psph.parallel.packing import (
     array_from_schema,
@@ -91,3 +92,20 @@ def test_domains_are_read_in_both_forms():
         assert p.shifts().tolist() == [[0.0, 0.0], [-3.0, 0.0], [3.0, 0.0]]
     with pytest.raises(TypeError, match="expected the attributes periodic_in_x"):
         periodicity(object(), 2)
+
+
+def test_grown_buffers_start_in_different_cache_sets():
+    # Arrivals that outgrow the room (migration's set_count) get new buffers.
+    # Big ones come from mmap, page-aligned: placed as they come, every
+    # property would start at the same address modulo 4 KiB, and a pass
+    # streaming them would miss the L1 at each step (4x slower stage updates
+    # on the 3D dam break's column rank). 45 MB buffers, never touched.
+    names = ["x", "y", "z", "u", "v", "w", "rho", "m"]
+    pa = get_particle_array(name="f", **{p: np.arange(10.0) for p in names})
+    set_count(pa, 4_500_000, keep=10)
+    offsets = {p: cache_offset(arr) for p, arr in pa.properties.items()}
+    assert len(set(offsets.values())) == len(offsets), offsets
+    assert all(pa.properties[p][:10].tolist() == list(range(10)) for p in names)
+    assert all(arr.flags.c_contiguous for arr in pa.properties.values())
+    truncate(pa, 10)  # back within the same storage
+    assert {p: cache_offset(arr) for p, arr in pa.properties.items()} == offsets

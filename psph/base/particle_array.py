@@ -24,6 +24,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from .buffers import new_buffer, storage_owner
+
 #: Tag values, as in PySPH.
 Local = 0
 Remote = 1
@@ -85,8 +87,11 @@ def _as_numeric(values: Any, where: str) -> np.ndarray:
     return arr
 
 
-def coerce_values(values: Any, dtype: np.dtype, where: str) -> np.ndarray:
+def coerce_values(values: Any, dtype: np.dtype, where: str,
+                  storage: bool = False) -> np.ndarray:
     """A flat, contiguous copy of ``values`` with the given dtype.
+
+    With ``storage`` the copy is a property buffer (:func:`new_buffer`).
 
     Raises
     ------
@@ -104,6 +109,10 @@ def coerce_values(values: Any, dtype: np.dtype, where: str) -> np.ndarray:
         info = np.iinfo(dtype)
         if lo < info.min or hi > info.max:
             raise TypeError(f"{where}: values from {lo} to {hi} do not fit type {ctype!r}")
+    if storage:
+        out = new_buffer(flat.size, dtype)
+        out[...] = flat
+        return out
     return np.array(flat, dtype=dtype)
 
 
@@ -428,17 +437,20 @@ class ParticleArray:
             return
 
         if arr_data is None:
-            arr = self._filled(n * stride, 0 if default is None else default, dtype)
+            arr = self._filled(n * stride, 0 if default is None else default, dtype,
+                               storage=True)
         elif arr_data.ndim == 0:
-            arr = self._filled(n * stride, coerce_values(arr_data, dtype, where)[0], dtype)
+            arr = self._filled(n * stride, coerce_values(arr_data, dtype, where)[0], dtype,
+                               storage=True)
         else:
-            arr = coerce_values(arr_data, dtype, where)
+            arr = coerce_values(arr_data, dtype, where, storage=True)
             if arr.size != n * stride:
                 raise ValueError(
                     f"{where}: has {arr.size} values but the array has {n} particles "
                     f"with stride {stride} ({n * stride} values expected)"
                 )
         self.properties[name] = arr
+        self._spare[name] = arr  # its own storage: room to shrink into
         self.stride[name] = stride
         self.default_values[name] = dtype.type(0).item() if default is None else default
         self._bump()
@@ -452,10 +464,17 @@ class ParticleArray:
         return values[0].item() if values.size == 1 else values
 
     @staticmethod
-    def _filled(size: int, value: Any, dtype: np.dtype) -> np.ndarray:
-        """``size`` values: ``value`` repeated (a scalar or one particle's values)."""
+    def _filled(size: int, value: Any, dtype: np.dtype, storage: bool = False
+                ) -> np.ndarray:
+        """``size`` values: ``value`` repeated (a scalar or one particle's values);
+        with ``storage`` in a property buffer (:func:`new_buffer`)."""
         value = np.asarray(value, dtype=dtype).ravel()
-        return np.tile(value, size // value.size) if size else np.zeros(0, dtype)
+        if not storage:
+            return np.tile(value, size // value.size) if size else np.zeros(0, dtype)
+        out = new_buffer(size, dtype)
+        if size:
+            out.reshape(-1, value.size)[...] = value
+        return out
 
     def remove_property(self, name: str) -> None:
         """Remove a property (not one of the bookkeeping ones)."""
@@ -732,8 +751,8 @@ class ParticleArray:
     def _buffer_of(self, pname: str, arr: np.ndarray) -> np.ndarray | None:
         """The spare-room buffer ``arr`` is the prefix view of, if any."""
         buf: np.ndarray | None = self._spare.get(pname)
-        if buf is None or arr.base is not buf or (arr.size and
-                                                  arr.ctypes.data != buf.ctypes.data):
+        if buf is None or (arr is not buf and storage_owner(arr) is not storage_owner(buf)) \
+                or (arr.size and arr.ctypes.data != buf.ctypes.data):
             return None
         return buf
 
@@ -764,7 +783,7 @@ class ParticleArray:
                 self.properties[pname] = buf[:need]
                 continue
             room = count + int(SPARE * count) + 16 if spare else count
-            fresh = np.empty(room * s, dtype=arr.dtype)
+            fresh = new_buffer(room * s, arr.dtype)  # (placed apart in the cache)
             fresh[:keep * s] = arr[:keep * s]
             self._spare[pname] = fresh
             self.properties[pname] = fresh[:need]
