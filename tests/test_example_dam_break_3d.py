@@ -43,7 +43,8 @@ def test_dam_break_3d_smoke(tmp_path):
     assert os.path.exists(tmp_path / "probes.png")
     info = json.load(open(summary))
     assert info["scene"] == "dam_break_3d" and info["steps"] == 20 and info["nprocs"] == 1
-    assert info["outside_tank"] == 0
+    assert info["outside_tank"] == 0 and info["left_domain"] == 0
+    assert "that left the domain (removed from the run" in out
     assert all(math.isfinite(info["sensors"][h]["psph"]["rms"]) for h in ("H1", "H4"))
     assert "water heights' RMS error" in out and "P1's first peak averaged over" in out
     assert set(info["sensors"]["P1"]["psph"]["first_peak_windowed"]) == \
@@ -74,12 +75,15 @@ def test_dam_break_3d_smoke(tmp_path):
     assert params["alpha"] == info["alpha"] == 0.25
     with h5py.File(files[-1], "r+") as f:
         f.attrs["parameters"] = json.dumps({**params, "alpha": 0.1, "xsph_eps": 0.5})
+        # (and spray that left the open tank, removed from the run: its count)
+        f["solver_data"].attrs["removed_fluid"] = 2
     proc = run_script("dam_break_3d", tmp_path, "--post-process", str(info_file), "--json",
                       str(again), "--no-plot")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "--dx" in run_info["args"] and "--alpha" not in run_info["args"]
     redone = json.load(open(again))
     assert redone["alpha"] == redone["wall_alpha"] == 0.1 and redone["xsph_eps"] == 0.5
+    assert redone["left_domain"] == 2 and "open tank's walls): 2" in proc.stdout
     assert info["xsph_eps"] == 0.0
     # The Slurm batch script, submitted again after a time limit, restarts
     # from the newest output, with the launcher it finds on PATH (an srun
@@ -124,6 +128,10 @@ def test_the_scene_matches_the_issue():
     assert in_box.sum() > 0
     inside_tank = (xb > 0) & (xb < 3.22) & (yb > 0) & (yb < 1) & (zb > 0)
     assert np.all(in_box == inside_tank)  # only the box stands inside the tank
+    # The tank is open at the top: spray thrown over a wall leaves the run
+    # when it leaves the domain around the tank (it does not stop the run).
+    solver = app.create_solver()
+    assert solver.out_of_bounds == "remove" and solver.bounded_arrays == ["fluid"]
 
 
 def test_only_the_walls_under_and_beside_the_column_start_under_pressure():

@@ -4,6 +4,7 @@ Run under ``mpiexec -n 2`` (and 3) with ``--with-mpi``. The serial reference
 runs in a subprocess without MPI (``PSPH_NO_MPI=1``) on rank 0.
 """
 
+import json
 import os
 import subprocess
 import sys
@@ -184,6 +185,45 @@ def test_periodic_scene_serial_equals_parallel():
         if not os.path.basename(a) == os.path.basename(b) == "periodic_50.hdf5":
             return [f"last outputs {a} and {b}"]
         return compare_by_gid(a, b)
+
+    on_root(comm, check)
+
+
+@pytest.mark.mpi
+def test_particles_leaving_the_domain_are_removed_as_in_the_serial_run():
+    """``out_of_bounds="remove"`` on N ranks: the same particles leave at
+    the same steps as serially (each on its owner rank, the halos built
+    anew), the rest run on equal by gid, and the counts in the output and
+    the .info file are the ranks' sum."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    script = os.path.join(ROOT, "tests", "leaving_app.py")
+    args = ["--max-steps", "60"]
+    on_root(comm, lambda: run_serial(script, ["-d", os.path.join(base, "serial"), *args]))
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    from leaving_app import NX, NY, LeavingBlock
+
+    app = LeavingBlock(fname="leaving")
+    app.run(["-q", "-d", os.path.join(base, "parallel"), *args])
+
+    def check():
+        problems = []
+        removed = []
+        for d in ("serial", "parallel"):
+            files = io.get_files(os.path.join(base, d), "leaving")
+            with open(os.path.join(base, d, "leaving.info")) as fh:
+                info = json.load(fh)
+            last = io.load(files[-1])
+            n = last["arrays"]["fluid"].get_number_of_particles()
+            removed.append((info.get("removed"), last["solver_data"].get("removed_fluid"), n))
+        (info_s, file_s, n_s), (info_p, file_p, n_p) = removed
+        if not (info_s == info_p == {"fluid": file_s} and file_s == file_p
+                and 0 < file_s and n_s == n_p == NX * NY - file_s):
+            problems.append(f"removed (info, file, particles left): serial {removed[0]}, "
+                            f"parallel {removed[1]}")
+        a, b = (io.get_files(os.path.join(base, d), "leaving")[-1]
+                for d in ("serial", "parallel"))
+        return problems + compare_by_gid(a, b)
 
     on_root(comm, check)
 

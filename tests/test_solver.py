@@ -1,5 +1,8 @@
 """Solver: time loop, output schedule, restart (bitwise), health checks."""
 
+import contextlib
+import logging
+
 import numpy as np
 import pytest
 from equations_ode import FailAtTime, Spring, SpringWithTimeStep
@@ -11,6 +14,25 @@ from psph.solver.solver import SimulationError, Solver
 from psph.sph.equation import Group
 from psph.sph.integrator import PECIntegrator
 from psph.sph.integrator_step import WCSPHStep
+
+
+@contextlib.contextmanager
+def _warnings_of(name):
+    """The warnings logged to the ``name`` logger inside the block."""
+    messages: list[str] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            if record.levelno >= logging.WARNING:
+                messages.append(record.getMessage())
+
+    handler = Keep()
+    logger = logging.getLogger(name)
+    logger.addHandler(handler)
+    try:
+        yield messages
+    finally:
+        logger.removeHandler(handler)
 
 
 def make_particles():
@@ -133,6 +155,73 @@ def test_density_band_and_bounds(tmp_path):
     pa.x[4] = 3.0
     with pytest.raises(SimulationError, match="left the domain"):
         solver.check_health()
+
+
+def test_particles_leaving_the_bounds_are_removed_when_asked(tmp_path):
+    """``out_of_bounds="remove"``: a particle that a step takes out of the
+    bounds leaves the run (named in a warning, counted in the solver data of
+    every later output and kept across a restart); the others run on as if
+    nothing had happened (independent springs: bitwise the unbounded run's)."""
+    bounds = (-1.05, 1.05, -1.05, 1.05)
+    free, pa_free = make_solver(tmp_path / "free", tf=0.4)
+    pa_free.u[:] *= 3.0
+    outside_at: dict[int, int] = {}
+
+    def watch(s):
+        n = pa_free.num_real_particles
+        x, y = pa_free.x[:n], pa_free.y[:n]
+        out = (x < bounds[0]) | (x > bounds[1]) | (y < bounds[2]) | (y > bounds[3])
+        for gid in pa_free.gid[:n][out]:
+            outside_at.setdefault(int(gid), s.iteration)
+
+    free.add_post_step_callback(watch)
+    free.solve()
+    assert len(outside_at) >= 2 and len(set(outside_at.values())) >= 2  # at several steps
+
+    solver, pa = make_solver(tmp_path / "remove", tf=0.4, bounds=bounds,
+                             out_of_bounds="remove")
+    pa.u[:] *= 3.0
+    with _warnings_of("psph") as logged:
+        solver.solve()
+    gone = set(outside_at)
+    assert set(pa.gid[:pa.num_real_particles]) == set(pa_free.gid) - gone
+    assert solver.removed == {"fluid": len(gone)}
+    messages = "\n".join(logged)
+    for gid, iteration in outside_at.items():
+        assert f"iteration {iteration}," in messages and f"gid {gid} " in messages
+    keep = np.isin(pa_free.gid, pa.gid[:pa.num_real_particles])
+    order = np.argsort(pa_free.gid[keep])
+    mine = np.argsort(pa.gid[:pa.num_real_particles])
+    for prop in ("x", "y", "u", "v"):
+        np.testing.assert_array_equal(pa.get(prop)[mine], pa_free.get(prop)[keep][order])
+    files = io.get_files(str(tmp_path / "remove"), "spring")
+    counts = [io.load(f)["solver_data"].get("removed_fluid", 0) for f in files]
+    assert counts[0] == 0 and counts[-1] == len(gone) and counts == sorted(counts)
+
+    # A restart from a middle file counts on from the file's count.
+    middle = next(f for f, c in zip(files, counts) if 0 < c < len(gone))
+    data = io.load(middle)
+    again = Solver(dim=2, integrator=PECIntegrator(fluid=WCSPHStep()),
+                   kernel=CubicSpline(dim=2), dt=1e-2, tf=0.4, pfreq=10, bounds=bounds,
+                   out_of_bounds="remove")
+    again.set_output_directory(str(tmp_path / "restart"))
+    again.set_output_fname("spring")
+    again.show_progress = False
+    again.setup([data["arrays"]["fluid"]], [Spring("fluid", omega=2.0)])
+    again.load_restart_state(data["solver_data"])
+    again.solve()
+    assert again.removed_totals() == {"fluid": len(gone)}
+
+    # Not finite, or out in the initial state: the run still stops.
+    with pytest.raises(ValueError, match="out_of_bounds must be one of"):
+        Solver(dim=2, out_of_bounds="drop")
+    solver, pa = make_solver(tmp_path / "bad", bounds=bounds, out_of_bounds="remove")
+    pa.x[2] = 3.0
+    with pytest.raises(SimulationError, match="left the domain"):
+        solver.check_health(all_props=True, when="in the initial state")
+    pa.u[2] = np.inf
+    with pytest.raises(SimulationError, match="'u' is inf"):
+        solver.check_health(remove_leaving=True)
 
 
 def test_collapsing_time_step(tmp_path):

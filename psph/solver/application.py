@@ -964,10 +964,15 @@ class Application:
                 self.probes.close()
         wall = time.perf_counter() - start
         self._write_info(wall)
+        removed = solver.removed_totals()  # collective
         if self.comm.rank == 0:
             steps = solver.timing["nsteps"]
             logger.info("psph: %d steps to t = %.6g in %.2f s (%.3f ms/step)", steps,
                         solver.t, wall, 1e3 * solver.timing["steps"] / max(steps, 1))
+            if removed:
+                logger.warning("psph: particles that left the domain were removed from the "
+                               "run (out_of_bounds='remove'): %s", ", ".join(
+                                   f"{k} from {name!r}" for name, k in removed.items()))
             record = getattr(self, "restart_record", None)
             if record is not None:
                 logger.info("psph: restarted from %s (t = %.6g, iteration %d)%s",
@@ -990,14 +995,15 @@ class Application:
             mine["steps_time"] = s.timing["steps"]
             per_rank = self.comm.allgather(mine)  # collective
         rss = self.comm.allgather(peak_rss_mib())  # collective
+        removed = s.removed_totals()  # collective
         if self.comm.rank == 0:
-            self._write_info_file(s, wall, completed, rss, per_rank)
+            self._write_info_file(s, wall, completed, rss, per_rank, removed)
         # Every rank may read the file next (a PySPH post_process calls
         # read_info on all ranks): none goes on before it is complete.
         self.comm.barrier()
 
     def _write_info_file(self, s: Any, wall: float, completed: bool | None, rss: Any,
-                         per_rank: Any) -> None:
+                         per_rank: Any, removed: dict[str, int]) -> None:
         info = {"fname": self.fname, "output_dir": os.path.abspath(self.output_dir),
                 "t": s.t, "tf": s.tf, "iterations": s.iteration, "wall_time": wall,
                 "timing": s.timing, "nprocs": self.comm.size,
@@ -1005,6 +1011,9 @@ class Application:
                 "completed": bool(s._done()) if completed is None else completed,
                 "cpu_time": wall,
                 "last_output": s.last_output, "peak_rss_mib": rss}
+        if s.out_of_bounds == "remove":
+            # the particles that left the domain (out_of_bounds="remove")
+            info["removed"] = removed
         record = getattr(self, "restart_record", None)
         if record is not None:
             info["restart"] = record

@@ -60,6 +60,12 @@ logger = logging.getLogger("psph")
 #: order is the one named.
 HEALTH_PROPS = ("m", "h", "rho", "p", "u", "v", "w", "x", "y", "z")
 
+#: what a step may do with a particle that left the solver's ``bounds``
+OUT_OF_BOUNDS = ("stop", "remove")
+
+#: the removed particles named one by one per check (the rest are counted)
+REMOVED_NAMED = 5
+
 
 def _median(values: np.ndarray) -> float:
     """The median, as ``np.median`` gives it, without ``np.median``'s first call
@@ -124,9 +130,21 @@ class Solver:
         in a weakly compressible flow); None disables the check.
     bounds
         Optional ``(xmin, xmax, ymin, ymax, zmin, zmax)``: a run stops when a
-        real particle of an array in ``bounded_arrays`` leaves this box.
+        real particle of an array in ``bounded_arrays`` leaves this box (but
+        see ``out_of_bounds``).
     bounded_arrays
         Names of the arrays the ``bounds`` check applies to (default: all).
+    out_of_bounds
+        What a step does with a particle that left ``bounds``: ``"stop"``
+        (the default) stops the run with a :class:`SimulationError`;
+        ``"remove"`` takes the particle out of the run with a warning that
+        names it, its position and velocity, and counts it
+        (:attr:`removed`, in every output file's solver data and the
+        ``.info`` file): for a scene whose fluid may leave it for good, such
+        as spray thrown over the wall of an open tank, which then falls
+        beside the tank until it leaves the domain. A particle whose
+        position or velocity is not finite, or that is out of bounds in the
+        initial state or a restart's, still stops the run.
     min_dt_fraction
         A run stops when the adaptive step falls below this fraction of the
         first step (a collapsing time step).
@@ -143,7 +161,8 @@ class Solver:
                  density_band: tuple[float, float] | None = (0.1, 10.0),
                  bounds: Sequence[float] | None = None,
                  bounded_arrays: Sequence[str] | None = None,
-                 min_dt_fraction: float = 1e-6, n_damp: int = 0, **kwargs: Any) -> None:
+                 min_dt_fraction: float = 1e-6, n_damp: int = 0,
+                 out_of_bounds: str = "stop", **kwargs: Any) -> None:
         self.dim = dim
         self.integrator = integrator
         self.kernel: Kernel = kernel if kernel is not None else CubicSpline(dim=dim)
@@ -159,6 +178,14 @@ class Solver:
         self.density_band = density_band
         self.bounds = None if bounds is None else list(bounds)
         self.bounded_arrays = None if bounded_arrays is None else list(bounded_arrays)
+        if out_of_bounds not in OUT_OF_BOUNDS:
+            raise ValueError(f"Solver: out_of_bounds must be one of {OUT_OF_BOUNDS}, got "
+                             f"{out_of_bounds!r}")
+        self.out_of_bounds = out_of_bounds
+        #: the particles this rank took out of the run, per array, because
+        #: they left ``bounds`` (``out_of_bounds="remove"``; a restart gives
+        #: the file's counts to rank 0); :meth:`removed_totals` sums the ranks
+        self.removed: dict[str, int] = {}
         self.min_dt_fraction = min_dt_fraction
         for key in kwargs:
             if key not in ("output_only_real", "reorder_freq", "balance_interval",
@@ -492,15 +519,32 @@ class Solver:
         for key, value in solver_data.items():
             if key.startswith("rho_ref_"):
                 self._rho_ref[key[len("rho_ref_"):]] = float(value)
+            elif key.startswith("removed_") and self.comm.rank == 0:
+                # (on rank 0 only: the ranks' counts are summed)
+                self.removed[key[len("removed_"):]] = int(value)
         self.restarted = True
 
     # -- output ----------------------------------------------------------------------------
+    def removed_totals(self) -> dict[str, int]:
+        """The particles taken out of the run because they left ``bounds``,
+        per array, summed over the ranks (collective under MPI; arrays with
+        none are left out)."""
+        if self.out_of_bounds != "remove":
+            return {}
+        names = sorted(pa.name for pa in self.particles)  # the same on every rank
+        mine = np.array([self.removed.get(name, 0) for name in names], dtype=np.int64)
+        total = mine if self.comm.size == 1 else np.asarray(self.comm.allreduce(mine, "sum"))
+        return {name: int(k) for name, k in zip(names, total) if k}
+
     def solver_data(self) -> dict[str, Any]:
+        """The solver state of an output file (collective under MPI)."""
         data = {"t": self.t, "dt": self.dt, "iteration": self.iteration,
                 "count": self.iteration, "output_count": self.output_count,
                 "dt_undamped": self._dt_undamped, "dt_first": self._first_dt, "tf": self.tf}
         for name, ref in self._rho_ref.items():
             data[f"rho_ref_{name}"] = ref
+        for name, count in self.removed_totals().items():
+            data[f"removed_{name}"] = count
         for hook in self.state_hooks:
             data.update(hook())
         return data
@@ -662,7 +706,7 @@ class Solver:
             self.t = previous_t + dt
             self.iteration += 1
             nsteps += 1
-            self.check_health()
+            self.check_health(remove_leaving=True)
             busy = time.perf_counter() - step_start - (comm.comm_time - comm_start)
             self.load_balancer.after_step(ae.take_pass_seconds(), busy)
             if self.memory_trim_interval > 0 and \
@@ -673,7 +717,7 @@ class Solver:
             if self.post_step_callbacks:
                 for cb in self.post_step_callbacks:
                     cb(self)
-                self.check_health(when="after the post-step callbacks")
+                self.check_health(when="after the post-step callbacks", remove_leaving=True)
             just_wrote = False
             if self._output_due(previous_t):
                 self.dump_output()
@@ -710,7 +754,8 @@ class Solver:
         return ae.particle_costs()
 
     # -- health ------------------------------------------------------------------------------
-    def check_health(self, all_props: bool = False, when: str = "") -> None:
+    def check_health(self, all_props: bool = False, when: str = "",
+                     remove_leaving: bool = False) -> None:
         """Stop the run with a clear message if the state is invalid.
 
         Non-finite values are looked for in the coordinates and in the
@@ -720,7 +765,9 @@ class Solver:
         the density band and the domain bounds are checked as configured.
         The property named is the first that is bad in :data:`HEALTH_PROPS`
         order (upstream first), the particle by its gid; ``when`` says
-        at which point of the run the check failed.
+        at which point of the run the check failed. With ``remove_leaving``
+        (after a step) and ``out_of_bounds="remove"``, particles outside the
+        bounds are removed instead (:meth:`_remove_leaving`).
         """
         for pa in self.particles:
             n = pa.num_real_particles
@@ -767,15 +814,59 @@ class Solver:
                                f"initial median {ref:.6g})", when)
             if bounded:
                 assert self.bounds is not None
-                for axis, prop in enumerate(coords):
+                outside = [axis for axis in range(len(coords))
+                           if lows[at[coords[axis]]] < self.bounds[2 * axis]
+                           or highs[at[coords[axis]]] > self.bounds[2 * axis + 1]]
+                if outside and remove_leaving and self.out_of_bounds == "remove":
+                    self._remove_leaving(pa, coords)
+                    continue
+                for axis in outside:
+                    prop = coords[axis]
                     lo, hi = self.bounds[2 * axis], self.bounds[2 * axis + 1]
-                    k = at[prop]
-                    if lows[k] < lo or highs[k] > hi:
-                        c = props[prop][:n]
-                        bad = (c < lo) | (c > hi)
-                        i = int(np.flatnonzero(bad)[0])
-                        self._fail(pa, i, f"the particle left the domain: {prop} = "
-                                   f"{c[i]:.6g} outside [{lo}, {hi}]", when)
+                    c = props[prop][:n]
+                    bad = (c < lo) | (c > hi)
+                    i = int(np.flatnonzero(bad)[0])
+                    self._fail(pa, i, f"the particle left the domain: {prop} = "
+                               f"{c[i]:.6g} outside [{lo}, {hi}]", when)
+
+    def _remove_leaving(self, pa: ParticleArray, coords: tuple[str, ...]) -> None:
+        """Take the real particles of ``pa`` that are outside ``bounds`` out of
+        the run (``out_of_bounds="remove"``), each named in a warning, and
+        count them; a leaving particle whose position or velocity is not
+        finite stops the run instead (a blow-up, not water lost)."""
+        assert self.bounds is not None
+        props = pa.properties
+        n = pa.num_real_particles
+        out = np.zeros(n, dtype=bool)
+        for axis, prop in enumerate(coords):
+            c = props[prop][:n]
+            out |= (c < self.bounds[2 * axis]) | (c > self.bounds[2 * axis + 1])
+        idx = np.flatnonzero(out)
+        motion = [q for q in (*coords, "u", "v", "w")[:2 * self.dim] if q in props]
+        for q in motion:
+            bad = ~np.isfinite(props[q][idx])
+            if bad.any():
+                self._fail(pa, int(idx[np.flatnonzero(bad)[0]]), f"the particle left the "
+                           f"domain with {q} = {props[q][idx[bad][0]]}")
+        total = self.removed.get(pa.name, 0) + idx.size
+        box = " x ".join(f"[{self.bounds[2 * a]:.6g}, {self.bounds[2 * a + 1]:.6g}]"
+                         for a in range(len(coords)))
+        for i in idx[:REMOVED_NAMED]:
+            where = ", ".join(f"{c}={props[c][i]:.6g}" for c in coords)
+            vel = ", ".join(f"{c}={props[c][i]:.4g}" for c in ("u", "v", "w")[:self.dim]
+                            if c in props)
+            logger.warning("psph: iteration %d, t = %.6g: array %r, particle gid %d (%s; "
+                           "%s) left the domain %s and was removed from the run "
+                           "(out_of_bounds='remove')", self.iteration, self.t, pa.name,
+                           int(props["gid"][i]), where, vel, box)
+        if idx.size > REMOVED_NAMED:
+            logger.warning("psph: iteration %d, t = %.6g: array %r: %d more particles left "
+                           "the domain and were removed", self.iteration, self.t, pa.name,
+                           idx.size - REMOVED_NAMED)
+        pa.remove_particles(idx)
+        self.removed[pa.name] = total
+        # the halos, periodic ghosts and neighbour cells are built anew
+        self._integ.update_domain()
 
     def _last_good(self) -> str:
         return f"; the last good output is {self.last_output}" if self.last_output else ""
