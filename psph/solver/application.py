@@ -593,6 +593,24 @@ class Application:
             from ..parallel.guard import install_abort_on_exception
             install_abort_on_exception(self.comm)
 
+    def _share_cores_among_ranks(self) -> None:
+        """With ``--openmp`` under MPI, each rank runs its share of its
+        machine's cores in OpenMP threads (OpenMP's default, every core for
+        every rank, oversubscribes the cores; see
+        :mod:`psph.parallel.threads`), unless ``OMP_NUM_THREADS`` is set.
+        Before anything compiled with OpenMP is loaded, so libgomp reads it."""
+        if not self.options.openmp or self.comm.size == 1:
+            return
+        from ..parallel.threads import threads_per_rank
+        threads = threads_per_rank(self.comm)  # collective
+        if os.environ.get("OMP_NUM_THREADS", "").strip():
+            return
+        os.environ["OMP_NUM_THREADS"] = str(threads)
+        if self.comm.rank == 0:
+            logger.info("psph: --openmp on %d ranks: %d OpenMP thread%s per rank, the "
+                        "cores of each machine shared among its ranks (set OMP_NUM_THREADS "
+                        "to choose)", self.comm.size, threads, "" if threads == 1 else "s")
+
     # -- the run ---------------------------------------------------------------------------
     @_end_job_on_exit
     def setup(self, argv: Sequence[str] | None = None) -> None:
@@ -606,6 +624,7 @@ class Application:
         self._lock_output_directory()
         self._setup_logging()
         self._report_accepted_options()
+        self._share_cores_among_ranks()
         if self._stale_temporaries:
             logger.info("psph: removed %d temporary files left in %s by runs that were "
                         "killed while writing: %s", len(self._stale_temporaries),
