@@ -406,9 +406,10 @@ class BadHelpers(Equation):
 
 
 @pytest.mark.parametrize("eq,sources,message", [
-    (SymbolInLoopAll, ["fluid"], "SymbolInLoopAll.loop_all: the pair symbol WIJ is not "
-                                 "available in loop_all"),
-    (NbrsInLoop, ["fluid"], "NbrsInLoop.loop: NBRS is only available in loop_all"),
+    (SymbolInLoopAll, ["fluid"], r"SymbolInLoopAll.loop_all \(.*, line \d+\): the pair "
+                                 "symbol WIJ is not available in loop_all"),
+    (NbrsInLoop, ["fluid"], r"NbrsInLoop.loop \(.*, line \d+\): NBRS is only available "
+                            "in loop_all"),
     (SymbolInLoopAll, None, "SymbolInLoopAll.loop_all runs over the neighbours of each "
                             "particle but the equation has no sources"),
     (UnlistedHelper, ["fluid"], "UnlistedHelper.loop .*call to the function 'above', which "

@@ -293,9 +293,11 @@ def test_the_adami_dam_break_fluid_pairs_are_pairwise():
     (E.PairWritesOther, "PairWritesOther.loop_pair writes ['sb'] on each particle but "
                         "PairWritesOther.loop writes ['sa']"),
     (E.PairWithoutLoop, "PairWithoutLoop has loop_pair but no loop"),
-    (E.PairUsesNbrs, "PairUsesNbrs.loop_pair: NBRS is only available in loop_all"),
+    (E.PairUsesNbrs, "PairUsesNbrs.loop_pair (equations_for_tests.py, line NN): NBRS is "
+                     "only available in loop_all"),
 ])
 def test_a_wrong_pair_method_is_an_error_naming_the_equation(eq, message):
     with pytest.raises(CodeGenerationError, match=message.replace("[", r"\[")
-                       .replace("]", r"\]")):
+                       .replace("]", r"\]").replace("(", r"\(.*").replace(")", r"\)")
+                       .replace("NN", r"\d+")):
         sources_of([Group([eq("fluid", ["fluid"])])])

@@ -11,7 +11,7 @@ from psph.base.kernels import CubicSpline
 from psph.base.utils import get_particle_array
 from psph.codegen.plan import ModulePlan, build_plan, expand_symbols
 from psph.codegen.translator import CodeGenerationError
-from psph.sph.equation import Group
+from psph.sph.equation import Equation, Group
 from psph.sph.integrator_step import EulerStep
 
 
@@ -103,7 +103,9 @@ def test_pair_symbol_outside_a_neighbour_loop():
 def test_unknown_argument_names_equation_and_argument():
     with pytest.raises(CodeGenerationError) as info:
         plan_of([Group([E.UnknownArgument("fluid")])])
-    assert "UnknownArgument.loop: unknown argument 'something'" in str(info.value)
+    msg = str(info.value)
+    assert msg.startswith("UnknownArgument.loop (") and "equations_for_tests.py, line " in msg
+    assert "unknown argument 'something' (expected d_<prop>" in msg
 
 
 # -- pair symbols -------------------------------------------------------------------------
@@ -192,6 +194,22 @@ def test_missing_source_property_names_the_source_array():
     msg = str(info.value)
     assert "UsesMissingSourceProperty" in msg
     assert "particle array 'solid' has no property 'only_fluid'" in msg
+
+
+class _MisspeltDensity(Equation):
+    def loop(self, d_idx, s_idx,
+             d_rhoo, s_m):  # the misspelt property is on this line
+        d_rhoo[d_idx] += s_m[s_idx]
+
+
+def test_a_misspelt_property_names_the_file_line_and_the_closest_property():
+    with pytest.raises(CodeGenerationError) as info:
+        plan_of([Group([_MisspeltDensity("fluid", ["fluid"])])])
+    msg = str(info.value)
+    line = next(i for i, text in enumerate(open(__file__), 1)
+                if "the misspelt property is on this line" in text)
+    assert msg.startswith(f"_MisspeltDensity.loop ({__file__}, line {line}): ")
+    assert "particle array 'fluid' has no property 'rhoo' (did you mean 'rho'?" in msg
 
 
 @pytest.mark.parametrize("dest, sources, role, name", [

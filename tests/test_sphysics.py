@@ -6,6 +6,7 @@ import logging
 import numpy as np
 import pytest
 
+from psph.tools import sphysics
 from psph.tools.sphysics import sphysics2pysph
 
 
@@ -56,3 +57,10 @@ def test_bad_files_are_named(tmp_path, caplog):
     with caplog.at_level(logging.WARNING):
         sphysics2pysph(ipart, indat)  # vtk=True, PySPH's default: reported
     assert "psph writes no VTK files" in caplog.text
+
+
+def test_the_name_a_script_gets_from_replacing_every_pysph_is_the_same_function():
+    """PySPH's dambreak_sphysics.py with every 'pysph' made 'psph' (sed
+    s/pysph/psph/g) imports sphysics2psph."""
+    from psph.tools.sphysics import sphysics2psph
+    assert sphysics2psph is sphysics2pysph and "sphysics2psph" in sphysics.__all__

@@ -15,6 +15,7 @@ source.
 from __future__ import annotations
 
 import ast
+import difflib
 import inspect
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
@@ -48,6 +49,27 @@ KERNEL_METHODS = ("kernel", "gradient", "dwdq", "gradient_h")
 #: the arguments only ``loop_all`` has: the neighbours of the destination
 #: particle in one source array (their indices) and how many there are
 LOOP_ALL_ARGS = {"NBRS": "long*", "N_NBRS": "long"}
+
+
+def _located(exc: CodeGenerationError, obj: Any, method: str,
+             arg: str) -> CodeGenerationError:
+    """``exc`` (a message ``Owner.method: ...`` about the argument ``arg``)
+    with the file and the line of that argument in the method's ``def``."""
+    prefix = f"{obj.__class__.__name__}.{method}"
+    text = str(exc)
+    try:
+        node, filename, first = method_source(getattr(obj, method))
+    except (CodeGenerationError, AttributeError):
+        return exc
+    line = first + node.lineno - 1
+    for a in node.args.args:
+        if a.arg == arg:
+            line = first + a.lineno - 1
+    if text.startswith(prefix + ":"):
+        text = text[len(prefix) + 1:]
+    else:
+        text = " " + text
+    return CodeGenerationError(f"{prefix} ({filename}, line {line}):{text}")
 
 __all__ = ["Call", "GroupPlan", "ModulePlan", "ParamStruct", "Pass", "SourceLoop",
            "build_plan", "expand_symbols", "refresh_schedule"]
@@ -266,46 +288,56 @@ class _Builder:
     # -- argument types ---------------------------------------------------------
     def arg_types(self, obj: Any, method: str, argnames: list[str], dest: str,
                   source: str | None) -> dict[str, str]:
-        owner = obj.__class__.__name__
         types: dict[str, str] = {}
         for a in argnames:
-            if method == "loop_all" and a in LOOP_ALL_ARGS:
-                types[a] = LOOP_ALL_ARGS[a]
-            elif a in LOOP_ALL_ARGS:
-                raise CodeGenerationError(f"{owner}.{method}: {a} is only available in "
-                                          "loop_all")
-            elif method == "loop_all" and is_symbol(a):
-                raise CodeGenerationError(
-                    f"{owner}.loop_all: the pair symbol {a} is not available in loop_all "
-                    f"(compute it for each neighbour in NBRS, or use it in loop)")
-            elif method == "loop_all" and a == "s_idx":
-                continue  # a local of loop_all, assigned from NBRS
-            elif a in ("d_idx", "s_idx"):
-                if a == "s_idx" and source is None:
-                    raise CodeGenerationError(f"{owner}.{method}: s_idx in a method that "
-                                              "has no source particles")
-                types[a] = "long"
-            elif a in SCALAR_ARGS:
-                types[a] = "double"
-            elif is_symbol(a):
-                if source is None:
-                    raise CodeGenerationError(f"{owner}.{method}: the pair symbol {a} is "
-                                              "only available in a neighbour loop")
-                types[a] = "double*" if is_vector(a) else "double"
-            elif a == "SPH_KERNEL":
-                types[a] = "int"
-            elif a.startswith("d_") or a.startswith("s_"):
-                arr = dest if a.startswith("d_") else source
-                if arr is None:
-                    raise CodeGenerationError(f"{owner}.{method}: {a} names a source "
-                                              "property but the method has no source "
-                                              "particles")
-                types[a] = self.property_type(obj, method, arr, a[2:]) + "*"
-            else:
-                raise CodeGenerationError(
-                    f"{owner}.{method}: unknown argument {a!r} (expected d_<prop>, "
-                    f"s_<prop>, d_idx, s_idx, t, dt or one of {sorted(PRECOMPUTED)})")
+            try:
+                self._arg_type(obj, method, a, dest, source, types)
+            except CodeGenerationError as exc:
+                raise _located(exc, obj, method, a) from None
         return types
+
+    def _arg_type(self, obj: Any, method: str, a: str, dest: str, source: str | None,
+                  types: dict[str, str]) -> None:
+        owner = obj.__class__.__name__
+        if method == "loop_all" and a in LOOP_ALL_ARGS:
+            types[a] = LOOP_ALL_ARGS[a]
+        elif a in LOOP_ALL_ARGS:
+            raise CodeGenerationError(f"{owner}.{method}: {a} is only available in "
+                                      "loop_all")
+        elif method == "loop_all" and is_symbol(a):
+            raise CodeGenerationError(
+                f"{owner}.loop_all: the pair symbol {a} is not available in loop_all "
+                f"(compute it for each neighbour in NBRS, or use it in loop)")
+        elif method == "loop_all" and a == "s_idx":
+            return  # a local of loop_all, assigned from NBRS
+        elif a in ("d_idx", "s_idx"):
+            if a == "s_idx" and source is None:
+                raise CodeGenerationError(f"{owner}.{method}: s_idx in a method that "
+                                          "has no source particles")
+            types[a] = "long"
+        elif a in SCALAR_ARGS:
+            types[a] = "double"
+        elif is_symbol(a):
+            if source is None:
+                raise CodeGenerationError(f"{owner}.{method}: the pair symbol {a} is "
+                                          "only available in a neighbour loop")
+            types[a] = "double*" if is_vector(a) else "double"
+        elif a == "SPH_KERNEL":
+            types[a] = "int"
+        elif a.startswith("d_") or a.startswith("s_"):
+            arr = dest if a.startswith("d_") else source
+            if arr is None:
+                raise CodeGenerationError(f"{owner}.{method}: {a} names a source "
+                                          "property but the method has no source "
+                                          "particles")
+            types[a] = self.property_type(obj, method, arr, a[2:]) + "*"
+        else:
+            close = difflib.get_close_matches(a, [*PRECOMPUTED, *SCALAR_ARGS], n=1)
+            raise CodeGenerationError(
+                f"{owner}.{method}: unknown argument {a!r} "
+                + (f"(did you mean {close[0]!r}? " if close else "(")
+                + "expected d_<prop>, s_<prop>, d_idx, s_idx, t, dt or one of "
+                f"{sorted(PRECOMPUTED)})")
 
     def property_type(self, obj: Any, method: str, array: str, prop: str) -> str:
         pa = self.arrays[array]
@@ -321,9 +353,11 @@ class _Builder:
             pa.add_property(prop)
             self.props[array][prop] = "double"
             return "double"
+        close = difflib.get_close_matches(prop, [*pa.properties, *pa.constants], n=1)
+        hint = f"did you mean {close[0]!r}? or " if close else ""
         raise CodeGenerationError(
             f"{obj.__class__.__name__}.{method}: particle array {array!r} has no "
-            f"property {prop!r} (add it with {array}.add_property({prop!r}))")
+            f"property {prop!r} ({hint}add it with {array}.add_property({prop!r}))")
 
     # -- translation ----------------------------------------------------------------
     def translate(self, obj_index: int, method: str, dest: str, source: str | None,

@@ -22,7 +22,7 @@ import numpy as np
 from ..base.particle_array import ParticleArray
 from ..base.utils import get_particle_array_wcsph
 
-__all__ = ["sphysics2pysph"]
+__all__ = ["sphysics2pysph", "sphysics2psph"]
 
 logger = logging.getLogger(__name__)
 
@@ -104,3 +104,8 @@ def sphysics2pysph(partfile: str, indat: str = "INDAT", dim: int = 3,
                        "'psph dump-xdmf' on its output for ParaView)",
                        os.path.basename(partfile))
     return arrays
+
+
+#: The same function under the name that ``sed s/pysph/psph/g`` (the prefix
+#: changed everywhere in a script, not only in its imports) makes of it.
+sphysics2psph = sphysics2pysph
