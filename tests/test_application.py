@@ -270,37 +270,113 @@ def test_restart_from_another_scenes_file_names_the_scene_first(tmp_path):
     assert not (tmp_path / "b" / "traced_2.hdf5").exists()
 
 
+class ProbedShear(PeriodicShear):
+    """The periodic shear with a pressure probe (a series file beside the outputs)."""
+
+    def create_probes(self):
+        from psph.solver.probes import PressureProbe
+        return [PressureProbe("P", (0.5, 0.5))]
+
+
 def test_a_run_sets_aside_the_outputs_of_an_earlier_run(tmp_path):
     """A restart from a middle file into its own directory, and a new run in a
     directory that holds a run, neither replace the earlier files nor mix
     them into their series: those files are moved, unchanged, into a
-    folder of their own."""
+    folder of their own, with the run's probe series, .info and XDMF files
+    (copies of the series and .info a restart continues, and an XDMF file
+    of the folder's outputs)."""
     out = tmp_path / "a"
-    PeriodicShear(fname="shear").run(BASE + ["-d", str(out)])
+    ProbedShear(fname="shear").run(BASE + ["-d", str(out)])
     names = ["shear_0.hdf5", "shear_2.hdf5", "shear_4.hdf5"]
-    first = {n: (out / n).read_bytes() for n in names}
+    companions = ["shear.index.hdf", "shear.info", "shear.xdmf", "shear_probes.csv"]
+    first = {n: (out / n).read_bytes() for n in names + companions}
 
-    def series():
-        xdmf = (out / "shear.xdmf").read_text()
-        return ([os.path.basename(f) for f in get_files(str(out), "shear")],
+    def series(where=out):
+        xdmf = (where / "shear.xdmf").read_text()
+        return ([os.path.basename(f) for f in get_files(str(where), "shear")],
                 sorted(set(re.findall(r"shear_\d+\.hdf5", xdmf))))
 
     # The directory named through a link: still the restart file's own.
     (tmp_path / "link").symlink_to(out)
-    PeriodicShear(fname="shear").run([*BASE[:-4], "--max-steps", "3", "-d",
-                                      str(tmp_path / "link"),
-                                      "--restart", str(out / "shear_2.hdf5")])
+    ProbedShear(fname="shear").run([*BASE[:-4], "--max-steps", "3", "-d",
+                                    str(tmp_path / "link"),
+                                    "--restart", str(out / "shear_2.hdf5")])
     assert series() == (["shear_0.hdf5", "shear_2.hdf5", "shear_3.hdf5"],
                         ["shear_0.hdf5", "shear_2.hdf5", "shear_3.hdf5"])
-    assert os.listdir(out / "shear_superseded_1") == ["shear_4.hdf5"]
-    assert (out / "shear_superseded_1" / "shear_4.hdf5").read_bytes() == first["shear_4.hdf5"]
+    aside = out / "shear_superseded_1"
+    assert sorted(os.listdir(aside)) == ["shear.index.hdf", "shear.info", "shear.xdmf",
+                                         "shear_4.hdf5", "shear_probes.csv"]
+    for name in ("shear_4.hdf5", "shear.info", "shear_probes.csv"):
+        assert (aside / name).read_bytes() == first[name], name
+    assert series(aside) == (["shear_4.hdf5"], ["shear_4.hdf5"])
     assert all((out / n).read_bytes() == first[n] for n in names[:2])
+    # the restart continued the series: the first run's rows up to step 2, then its own
+    rows = [r for r in (out / "shear_probes.csv").read_text().splitlines()
+            if r[:1].isdigit()]
+    old = [r for r in first["shear_probes.csv"].decode().splitlines() if r[:1].isdigit()]
+    assert [r.split(",")[0] for r in rows] == ["1", "2", "3"] and rows[:2] == old[:2]
+    before = {n: (out / n).read_bytes() for n in ["shear_0.hdf5", "shear_2.hdf5",
+                                                  "shear_3.hdf5"] + companions}
 
-    PeriodicShear(fname="shear").run([*BASE[:-4], "--max-steps", "1", "-d", str(out)])
+    ProbedShear(fname="shear").run([*BASE[:-4], "--max-steps", "1", "-d", str(out)])
     assert series() == (["shear_0.hdf5", "shear_1.hdf5"], ["shear_0.hdf5", "shear_1.hdf5"])
-    assert sorted(os.listdir(out / "shear_superseded_2")) == [
-        "shear_0.hdf5", "shear_2.hdf5", "shear_3.hdf5"]
-    assert (out / "shear_superseded_2" / "shear_2.hdf5").read_bytes() == first["shear_2.hdf5"]
+    aside = out / "shear_superseded_2"
+    assert sorted(os.listdir(aside)) == sorted(before)
+    assert all((aside / n).read_bytes() == before[n] for n in before)  # unchanged
+    assert series(aside)[1] == ["shear_0.hdf5", "shear_2.hdf5", "shear_3.hdf5"]
+
+
+def test_overwrite_deletes_the_earlier_run_instead(tmp_path):
+    """--overwrite: a restart from a middle file deletes the later outputs,
+    a new run all of the earlier run's files; nothing is set aside."""
+    out = tmp_path / "a"
+
+    def listing():
+        return sorted(n for n in os.listdir(out) if not n.startswith("."))
+
+    ProbedShear(fname="shear").run(BASE + ["-d", str(out)])
+    ProbedShear(fname="shear").run([*BASE[:-4], "--max-steps", "3", "--overwrite", "-d",
+                                    str(out), "--restart", str(out / "shear_2.hdf5")])
+    assert listing() == ["shear.index.hdf", "shear.info", "shear.log",
+                                       "shear.xdmf", "shear_0.hdf5", "shear_2.hdf5",
+                                       "shear_3.hdf5", "shear_probes.csv"]
+    ProbedShear(fname="shear").run([*BASE[:-4], "--max-steps", "1", "--overwrite", "-d",
+                                    str(out)])
+    assert listing() == ["shear.index.hdf", "shear.info", "shear.log",
+                                       "shear.xdmf", "shear_0.hdf5", "shear_1.hdf5",
+                                       "shear_probes.csv"]
+    rows = [r for r in (out / "shear_probes.csv").read_text().splitlines() if r[:1].isdigit()]
+    assert [r.split(",")[0] for r in rows] == ["1"]
+
+
+@pytest.mark.mpi
+def test_setting_aside_and_overwrite_on_ranks():
+    """Under MPI rank 0 moves (or deletes) the earlier run's files and the
+    others wait for it: the outcome is the serial one."""
+    from psph.parallel.communicator import get_communicator
+    from psph.parallel.testing import assert_all_ranks, shared_tempdir
+
+    comm = get_communicator()
+    out = os.path.join(shared_tempdir(comm, "psph-aside-"), "a")
+    ProbedShear(fname="shear").run(BASE + ["-d", out])
+    first = open(os.path.join(out, "shear_probes.csv")).read() if comm.rank == 0 else None
+    ProbedShear(fname="shear").run([*BASE[:-4], "--max-steps", "1", "-d", out])
+    problems = []
+    if comm.rank == 0:
+        aside = os.path.join(out, "shear_superseded_1")
+        got = sorted(os.listdir(aside))
+        if got != ["shear.index.hdf", "shear.info", "shear.xdmf", "shear_0.hdf5",
+                   "shear_2.hdf5", "shear_4.hdf5", "shear_probes.csv"]:
+            problems.append(f"set aside: {got}")
+        elif open(os.path.join(aside, "shear_probes.csv")).read() != first:
+            problems.append("the set-aside probe series changed")
+    ProbedShear(fname="shear").run([*BASE[:-4], "--max-steps", "2", "--overwrite", "-d", out])
+    if comm.rank == 0:
+        got = sorted(n for n in os.listdir(out) if not n.startswith("."))
+        if got != ["shear.index.hdf", "shear.info", "shear.log", "shear.xdmf", "shear_0.hdf5",
+                   "shear_2.hdf5", "shear_probes.csv", "shear_superseded_1"]:
+            problems.append(f"after --overwrite: {got}")
+    assert_all_ranks(comm, problems, "rank 0")
 
 
 def test_an_output_directory_that_cannot_be_written_is_named(tmp_path, monkeypatch):

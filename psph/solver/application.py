@@ -470,6 +470,11 @@ class Application:
         add("--max-steps", type=non_negative_int, default=None,
             help="stop after this many steps")
         add("--disable-output", action="store_true", help="write no output files")
+        add("--overwrite", action="store_true",
+            help="delete the output files of an earlier run in the output directory (its "
+                 "numbered files, probe series, .info and XDMF files; after a restart "
+                 "from one of its files, its later outputs) instead of moving them into "
+                 "<fname>_superseded_<n>/")
         add("--openmp", action="store_true", default=False,
             help="run loops on OpenMP threads")
         add("--no-openmp", dest="openmp", action="store_false",
@@ -691,6 +696,8 @@ class Application:
             if o.rescale_dt != 1.0:
                 solver.dt *= o.rescale_dt
                 solver._dt_undamped *= o.rescale_dt
+        # (before the probes, which start their series file)
+        self._set_aside_earlier_outputs(restart_data)
         self._setup_probes(periodic_domain, restart_data)
         summary = self._particle_summary()  # collective: every rank calls it
         if rank == 0:
@@ -702,30 +709,60 @@ class Application:
         self._add_callbacks(self, Application)
         for tool in self.create_tools() or []:
             self.add_tool(tool)
-        self._set_aside_earlier_outputs(restart_data)
         self._write_info(0.0, completed=False)
         self.customize_output()
 
     def _set_aside_earlier_outputs(self, restart_data: dict | None) -> None:
-        """Rank 0 moves the output files of an earlier run in the output
-        directory into a folder of their own, once set-up has succeeded: a
-        new run (or a restart from a middle file, or into another directory)
-        would otherwise replace some of them and leave the rest in its
-        series. A restart from a file of this directory keeps the files up
-        to its own."""
-        if self.comm.rank != 0 or self.options.disable_output:
+        """Rank 0 moves the files of an earlier run in the output directory
+        into a folder of their own (:func:`io.set_aside_outputs`: its
+        numbered outputs, probe series, ``.info`` and XDMF files), once the
+        solver is set up: a new run (or a restart from a middle file, or
+        into another directory) would otherwise replace some of them and
+        leave the rest in its series. A restart from a file of this
+        directory keeps the files up to its own, and the folder gets copies
+        of the series and ``.info`` it continues. ``--overwrite`` deletes
+        them instead. Collective: the other ranks wait, and an error on
+        rank 0 is raised on every rank."""
+        if self.options.disable_output:
             return
+        error = None
+        if self.comm.rank == 0:
+            try:
+                self._set_aside_on_root(restart_data)
+            except OSError as exc:
+                error = f"{type(exc).__name__}: {exc}"
+        if self.comm.size > 1:
+            error = self.comm.bcast(error, root=0)
+        if error is not None:
+            raise io.OutputDirectoryError(
+                f"cannot set aside the earlier run's files in the output directory "
+                f"{self.output_dir!r}: {error}")
+
+    def _set_aside_on_root(self, restart_data: dict | None) -> None:
+        from .probes import series_filename
         after = None
         if restart_data is not None:
             here = os.path.realpath(self.output_dir)
             if os.path.dirname(os.path.realpath(self.options.restart)) == here:
                 after = int(restart_data["solver_data"]["iteration"])
-        folder, moved = io.set_aside_outputs(self.output_dir, self.fname, after)
-        if folder is not None:
-            logger.warning("psph: %s held %d output files of an earlier run (%s%s); this run "
+        companions = [os.path.basename(series_filename(self.output_dir, self.fname)),
+                      os.path.basename(self.info_filename), f"{self.fname}.xdmf",
+                      f"{self.fname}.index.hdf"]
+        overwrite = bool(self.options.overwrite)
+        folder, moved = io.set_aside_outputs(self.output_dir, self.fname, after,
+                                             companions=companions, remove=overwrite)
+        if not moved:
+            return
+        listed = f"{moved[0]}{f' ... {moved[-1]}' if len(moved) > 1 else ''}"
+        if overwrite:
+            logger.warning("psph: %s held %d output files of an earlier run (%s); they "
+                           "were deleted (--overwrite)", self.output_dir, len(moved), listed)
+        else:
+            logger.warning("psph: %s held %d output files of an earlier run (%s); this run "
                            "would have replaced or mixed with them, so they were moved, "
-                           "unchanged, to %s", self.output_dir, len(moved), moved[0],
-                           f" ... {moved[-1]}" if len(moved) > 1 else "", folder)
+                           "unchanged, to %s (with its probe series, .info and XDMF "
+                           "files; --overwrite deletes them instead)", self.output_dir,
+                           len(moved), listed, folder)
 
     def _add_callbacks(self, obj: Any, base: type) -> None:
         """PySPH's rule: a ``pre_step``/``post_step``/``post_stage`` runs if

@@ -628,10 +628,13 @@ class ProbeRecorder:
                              if int(r[0]) <= solver.iteration]
             expected = None if restart_state is None else restart_state.get("probe_samples")
             if expected is not None and int(expected) != len(kept):
+                found = (f"the series {source} has {len(kept)}" if source is not None
+                         and os.path.exists(source) else "no probe series was found in "
+                         "the output directory or beside the restart file, so this run's "
+                         "has none")
                 logger.warning("probe series: the restart file %s recorded %d samples but "
-                               "the series %s has %d up to iteration %d: the series has a "
-                               "gap", restart_file, int(expected), source, len(kept),
-                               solver.iteration)
+                               "%s up to iteration %d: the series has a gap", restart_file,
+                               int(expected), found, solver.iteration)
         self.samples = len(kept)
         _write_atomic(self.path, "\n".join(comments + [header] + kept) + "\n")
         self._fh = open(self.path, "a")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numbers
 import os
+import shutil
 from typing import Iterable, Iterator, Sequence
 
 from .layout import OUTPUT_EXTENSIONS, numbered_outputs
@@ -67,7 +68,8 @@ def get_files(dirname: str | os.PathLike | None = None, fname: str | None = None
     return [os.path.join(path, name) for _, name in chosen]
 
 
-def set_aside_outputs(dirname: str | os.PathLike, fname: str, after: int | None = None
+def set_aside_outputs(dirname: str | os.PathLike, fname: str, after: int | None = None,
+                      companions: Sequence[str] = (), remove: bool = False
                       ) -> tuple[str | None, list[str]]:
     """Move the output files of an earlier run out of the way of a new one.
 
@@ -77,7 +79,17 @@ def set_aside_outputs(dirname: str | os.PathLike, fname: str, after: int | None 
     so that the new run neither replaces them nor leaves them in its series
     (its XDMF file, :func:`get_files`, a restart "from the last file").
 
-    Returns the folder (None when nothing was moved) and the names moved.
+    ``companions`` are the names of the run's other files in ``dirname``
+    (its probe series, ``.info`` file, XDMF file and the XDMF's index):
+    with ``after`` None they are moved too, unchanged; with ``after`` (the
+    new run continues the earlier one from iteration ``after``, and rewrites
+    them) they are copied, unchanged, and the folder gets an XDMF file of
+    its own output files. ``remove`` deletes the numbered files instead
+    (and, with ``after`` None, the companions): PySPH's overwriting, for
+    ``--overwrite``. Nothing is done when no numbered file qualifies.
+
+    Returns the folder (None when nothing was moved) and the names of the
+    numbered files moved or deleted.
     """
     path = os.fspath(dirname)
     if not os.path.isdir(path):
@@ -87,6 +99,12 @@ def set_aside_outputs(dirname: str | os.PathLike, fname: str, after: int | None 
         if prefix == fname and (after is None or number > after)]
     if not later:
         return None, []
+    others = [os.path.join(path, name) for name in companions
+              if os.path.isfile(os.path.join(path, name))]
+    if remove:
+        for file in later + (others if after is None else []):
+            os.remove(file)
+        return None, [os.path.basename(f) for f in later]
     n = 1
     while os.path.lexists(os.path.join(path, f"{fname}_superseded_{n}")):
         n += 1
@@ -94,6 +112,15 @@ def set_aside_outputs(dirname: str | os.PathLike, fname: str, after: int | None 
     os.makedirs(folder)
     for file in later:
         os.replace(file, os.path.join(folder, os.path.basename(file)))
+    for file in others:
+        target = os.path.join(folder, os.path.basename(file))
+        if after is None:
+            os.replace(file, target)
+        elif not file.endswith((".xdmf", ".index.hdf")):
+            shutil.copy2(file, target)
+    if after is not None:
+        from .xdmf import update_xdmf  # (xdmf imports this module)
+        update_xdmf(folder, fname)
     return folder, [os.path.basename(f) for f in later]
 
 
