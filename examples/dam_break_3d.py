@@ -120,7 +120,7 @@ from psph.base.kernels import WendlandQuintic
 from psph.base.utils import get_particle_array
 from psph.codegen.kernel_values import kernel_values
 from psph.solver.probes import PressureProbe, ProbeRecorder, WaterLevelGauge, read_probes
-from psph.solver.scene import Scene
+from psph.solver.scene import NOT_REACHED, Scene, figure
 from psph.solver.share import Share
 from psph.solver.solver import Solver
 from psph.sph.basic_equations import ContinuityEquation, XSPHCorrection
@@ -728,39 +728,45 @@ class DamBreak3D(Scene):
         the summary line and ``--json``, and draw the plot (rank 0)."""
         if self.rank != 0:
             return
-        lines = ["sensor   arrival [s]        peak                 mean 2-6 s",
-                 "         psph    exp       psph       exp       psph       exp"]
+        lines = ["sensor      arrival [s]                 peak                   mean 2-6 s",
+                 "         psph          exp          psph        exp          psph        exp"]
         for name, d in info["sensors"].items():
             a, b = d["psph"], d["experiment"]
             unit = 1e-3 if name.startswith("P") else 1.0  # kPa, m
-            lines.append(f"{name:6s} {a.get('arrival', math.nan):7.3f} {b['arrival']:7.3f}  "
-                         f"{a.get('peak', math.nan) * unit:9.3f} {b['peak'] * unit:9.3f}  "
-                         f"{a.get('mean_2_6', math.nan) * unit:9.3f} "
-                         f"{b['mean_2_6'] * unit:9.3f}")
+            lines.append(f"{name:6s} {figure(a.get('arrival'), '11.3f')}  "
+                         f"{figure(b['arrival'], '11.3f')}  "
+                         f"{figure(a.get('peak'), '11.3f', unit)} "
+                         f"{figure(b['peak'], '10.3f', unit)}  "
+                         f"{figure(a.get('mean_2_6'), '11.3f', unit)} "
+                         f"{figure(b['mean_2_6'], '10.3f', unit)}")
         lines.append("(pressures in kPa, heights in m; arrival: P > 1 kPa, H > 0.02 m)")
         lines.append("water heights' RMS error against the experiment over 0-6 s: "
-                     + ", ".join(f"{name} {info['sensors'][name]['psph']['rms']:.4f} m"
+                     + ", ".join(f"{name} "
+                                 f"{figure(info['sensors'][name]['psph']['rms'], '.4f', unit=' m')}"
                                  for name in HEIGHTS))
         fronts = info["front_arrival"]
         if self.solver is None:  # --post-process: the history is not in the output
             lines.append("the water's leading edge: not recorded (read from the output)")
         else:
-            lines.append("the water's leading edge reached "
-                         + ", ".join(f"{k} ({x:.3f} m) at {fronts[k]:.3f} s"
-                                     for k, x in (*zip(HEIGHTS[:3], GAUGE_X[:3]),
-                                                  ("box", BOX_X[1]))))
+            lines.append("the water's leading edge: " + ", ".join(
+                f"{k} ({x:.3f} m) " + (f"at {fronts[k]:.3f} s" if fronts[k] is not None
+                                       and math.isfinite(fronts[k]) else NOT_REACHED)
+                for k, x in (*zip(HEIGHTS[:3], GAUGE_X[:3]), ("box", BOX_X[1]))))
         g = info["goals"]
-        lines.append(f"goals: P1 arrival {g['P1_arrival']:.3f} s (experiment "
+        lines.append(f"goals: P1 arrival {figure(g['P1_arrival'], '.3f', unit=' s')} (experiment "
                      f"{g['P1_arrival_exp']:.3f}, goal within 0.02 of 0.40); P1 first peak "
-                     f"{g['P1_first_peak'] / 1e3:.2f} kPa (experiment "
+                     f"{figure(g['P1_first_peak'], '.2f', 1e-3, ' kPa')} (experiment "
                      f"{g['P1_first_peak_exp'] / 1e3:.2f}, goal within 25 % of 11.2), its "
-                     f"mean over the 0.1 s after arrival {g['P1_impact_mean'] / 1e3:.2f} kPa "
+                     f"mean over the 0.1 s after arrival "
+                     f"{figure(g['P1_impact_mean'], '.2f', 1e-3, ' kPa')} "
                      f"(experiment {g['P1_impact_mean_exp'] / 1e3:.2f}); "
-                     f"H2 RMS {g['H2_rms']:.4f} m, H3 RMS {g['H3_rms']:.4f} m (goal < 0.03)")
+                     f"H2 RMS {figure(g['H2_rms'], '.4f', unit=' m')}, H3 RMS "
+                     f"{figure(g['H3_rms'], '.4f', unit=' m')} (goal < 0.03)")
         pw, ew = (info["sensors"]["P1"][k]["first_peak_windowed"] for k in ("psph",
                                                                              "experiment"))
         lines.append("P1's first peak averaged over " + ", ".join(
-            f"{w}: {pw[w] / 1e3:.2f} kPa (experiment {ew[w] / 1e3:.2f})" for w in pw))
+            f"{w}: {figure(pw[w], '.2f', 1e-3, ' kPa')} (experiment {ew[w] / 1e3:.2f})"
+            for w in pw))
         lines.append(f"fluid particles through a wall or into the box: {info['outside_tank']}; "
                      f"that left the domain (removed from the run, e.g. spray thrown over the "
                      f"open tank's walls): {info['left_domain']}")
@@ -771,10 +777,12 @@ class DamBreak3D(Scene):
             with open(os.path.join(self.output_dir, "sensors.txt"), "w") as fh:
                 fh.write(report + "\n")
         line = (f"dam_break_3d dx={self.dx:g} particles={info['particles']} "
-                f"t={info['t']:.4g}: P1 arrival {g['P1_arrival']:.3f} s (exp "
-                f"{g['P1_arrival_exp']:.3f}), P1 first peak {g['P1_first_peak'] / 1e3:.2f} kPa "
-                f"(exp {g['P1_first_peak_exp'] / 1e3:.2f}), H2 RMS {g['H2_rms']:.4f} m, "
-                f"H3 RMS {g['H3_rms']:.4f} m, outside {info['outside_tank']}, "
+                f"t={info['t']:.4g}: P1 arrival {figure(g['P1_arrival'], '.3f', unit=' s')} (exp "
+                f"{g['P1_arrival_exp']:.3f}), P1 first peak "
+                f"{figure(g['P1_first_peak'], '.2f', 1e-3, ' kPa')} "
+                f"(exp {g['P1_first_peak_exp'] / 1e3:.2f}), "
+                f"H2 RMS {figure(g['H2_rms'], '.4f', unit=' m')}, "
+                f"H3 RMS {figure(g['H3_rms'], '.4f', unit=' m')}, outside {info['outside_tank']}, "
                 f"left {info['left_domain']}, "
                 f"wall={info['wall_time']:.1f}s steps={info['steps']} ranks={info['nprocs']}")
         self.report(info, line)

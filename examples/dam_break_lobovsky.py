@@ -85,7 +85,7 @@ import numpy as np
 from psph.base.kernels import WendlandQuintic
 from psph.base.reduce_array import parallel_reduce_array
 from psph.solver.probes import PressureProbe, ProbeRecorder, fluid_sums, surface_height
-from psph.solver.scene import Scene
+from psph.solver.scene import Scene, figure
 from psph.solver.solver import Solver
 from psph.sph.integrator import PECIntegrator
 
@@ -435,35 +435,40 @@ class DamBreakLobovsky(Scene):
         for k, name in enumerate(SENSORS):
             d = info["sensors"][name]
             lines.append(
-                f"{name}     {1e3 * SENSOR_HEIGHTS[k]:3.0f} mm  {d['peak']:5.2f} "
-                f"({d['peak_T']:.3f})   {d['median_peak']:5.2f} ({d['median_peak_T']:.3f})   "
-                f"[{d['band'][0]:.2f}, {d['band'][1]:.2f}]   {d['plateau']:6.3f}  "
-                f"{d['median_plateau']:6.3f}  {100 * d['plateau_err']:+6.1f} %")
+                f"{name}     {1e3 * SENSOR_HEIGHTS[k]:3.0f} mm  {figure(d['peak'], '5.2f')} "
+                f"({figure(d['peak_T'], '.3f')})   {d['median_peak']:5.2f} "
+                f"({d['median_peak_T']:.3f})   "
+                f"[{d['band'][0]:.2f}, {d['band'][1]:.2f}]   {figure(d['plateau'], '6.3f')}  "
+                f"{d['median_plateau']:6.3f}  {figure(d['plateau_err'], '+6.1f', 100)} %")
         lines.append("(p / rho g H; T = t sqrt(g/H); first peak: largest p for 2 < T < 3)")
         lines.append("pressure noise 3.5 < T < 5.5 (RMS of p minus its running mean over "
                      "0.1 in T): " + ", ".join(
-                         f"{name} {info['sensors'][name]['noise']:.3f}" for name in SENSORS) +
+                         f"{name} {figure(info['sensors'][name]['noise'], '.3f')}"
+                         for name in SENSORS) +
                      f" (experiment's median at P1: "
                      f"{info['sensors']['P1']['median_noise']:.3f})")
         lines.append("first peak of the running mean over 0.02 in T (3.5 ms): " + ", ".join(
-            f"{name} {info['sensors'][name]['smooth_peak']:.2f} "
-            f"({info['sensors'][name]['smooth_peak_T']:.3f})" for name in SENSORS))
+            f"{name} {figure(info['sensors'][name]['smooth_peak'], '.2f')} "
+            f"({figure(info['sensors'][name]['smooth_peak_T'], '.3f')})" for name in SENSORS))
         lines.append("first peak averaged over the experiment's arrival scatter (sigma "
                      f"{info['sensors']['P1']['arrival_sigma']:.4f} in T, from its band): " +
-                     ", ".join(f"{name} {info['sensors'][name]['ensemble_peak']:.2f} "
-                               f"({info['sensors'][name]['ensemble_peak_T']:.3f})"
+                     ", ".join(f"{name} {figure(info['sensors'][name]['ensemble_peak'], '.2f')} "
+                               f"({figure(info['sensors'][name]['ensemble_peak_T'], '.3f')})"
                                for name in SENSORS))
         p1, g = info["sensors"]["P1"], info["goals"]
         lines.append(
             f"goals: P1 peak in band {'yes' if g['P1_peak_in_band'] else 'NO'} (averaged over "
-            f"the arrival scatter: {p1['ensemble_peak']:.2f}, "
+            f"the arrival scatter: {figure(p1['ensemble_peak'], '.2f')}, "
             f"{'yes' if g['P1_ensemble_peak_in_band'] else 'NO'}); P1 peak time "
-            f"{p1['peak_dT']:+.3f} from the median's ({'ok' if g['P1_peak_dT_ok'] else 'NO'}, "
-            f"goal 0.05); P1 plateau {100 * p1['plateau_err']:+.1f} % "
+            f"{figure(p1['peak_dT'], '+.3f')} from the median's "
+            f"({'ok' if g['P1_peak_dT_ok'] else 'NO'}, "
+            f"goal 0.05); P1 plateau {figure(p1['plateau_err'], '+.1f', 100)} % "
             f"({'ok' if g['P1_plateau_ok'] else 'NO'}, goal 15 %); front "
-            f"{info['front_max_dev']:+.3f} H from ETSIN at T = {info['front_max_dev_T']:.2f} "
+            f"{figure(info['front_max_dev'], '+.3f')} H from ETSIN at T = "
+            f"{figure(info['front_max_dev_T'], '.2f')} "
             f"({'ok' if g['front_ok'] else 'NO'}, goal 0.1 H); the leading particle "
-            f"{info['lead_particle_max_dev']:+.3f} H at T = {info['lead_particle_max_dev_T']:.2f}")
+            f"{figure(info['lead_particle_max_dev'], '+.3f')} H at T = "
+            f"{figure(info['lead_particle_max_dev_T'], '.2f')}")
         lines.append(f"fluid particles outside the tank (most at any step): {info['outside_tank']}")
         report = "\n".join(lines)
         print(report)
@@ -474,10 +479,12 @@ class DamBreakLobovsky(Scene):
         np.savetxt(os.path.join(self.output_dir, "front.csv"), np.array(self.history),
                    delimiter=",", header="T,X_leading_particle,X_water", comments="")
         line = (f"dam_break_lobovsky dx={self.dx:.4g} particles={info['particles']} "
-                f"wall={info['wall']} T={info['T']:.3g}: P1 peak {p1['peak']:.2f} at T "
-                f"{p1['peak_T']:.3f} (median {p1['median_peak']:.2f} at {p1['median_peak_T']:.3f}, "
+                f"wall={info['wall']} T={info['T']:.3g}: P1 peak {figure(p1['peak'], '.2f')} "
+                f"at T {figure(p1['peak_T'], '.3f')} (median {p1['median_peak']:.2f} at "
+                f"{p1['median_peak_T']:.3f}, "
                 f"band [{p1['band'][0]:.2f}, {p1['band'][1]:.2f}]), P1 plateau "
-                f"{100 * p1['plateau_err']:+.1f} %, front {info['front_max_dev']:+.3f} H, "
+                f"{figure(p1['plateau_err'], '+.1f', 100)} %, front "
+                f"{figure(info['front_max_dev'], '+.3f')} H, "
                 f"outside {info['outside_tank']}, wall={info['wall_time']:.1f}s "
                 f"steps={info['steps']} ranks={info['nprocs']}")
         self.report(info, line)

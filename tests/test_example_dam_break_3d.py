@@ -4,6 +4,7 @@ its sensors and the experiment's figures are where the issue puts them."""
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 
@@ -39,11 +40,15 @@ def test_dam_break_3d_smoke(tmp_path):
     assert np.all(series["H1"] == 0.0) and np.all(np.isnan(series["P1"]))  # still dry
     out = proc.stdout
     assert "P1 arrival" in out and "fluid particles through a wall or into the box: 0" in out
-    assert "leading edge reached" in out  # recorded during the run (not yet there: NaN)
+    assert "leading edge: H1" in out  # recorded during the run
+    # what has not happened yet reads "not reached", never nan (JSON null)
+    assert "P1     not reached" in out and "H2 (0.992 m) not reached" in out
+    assert not re.search(r"\bnan\b", out)
     assert os.path.exists(tmp_path / "probes.png")
     info = json.load(open(summary))
     assert info["scene"] == "dam_break_3d" and info["steps"] == 20 and info["nprocs"] == 1
     assert info["outside_tank"] == 0 and info["left_domain"] == 0
+    assert info["goals"]["P1_arrival"] is None and info["front_arrival"]["H2"] is None
     assert "that left the domain (removed from the run" in out
     assert all(math.isfinite(info["sensors"][h]["psph"]["rms"]) for h in ("H1", "H4"))
     assert "water heights' RMS error" in out and "P1's first peak averaged over" in out

@@ -4,6 +4,7 @@ measures on made-up series."""
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -40,6 +41,9 @@ def test_dam_break_lobovsky_smoke(tmp_path, wall):
     assert info["sensor_diameter"] == lob.SENSOR_DIAMETER
     assert any("face of diameter 0.0042" in c for c in series.comments)
     assert "dam_break_lobovsky dx=0.02" in proc.stdout and "goals:" in proc.stdout
+    # the sensors the water has not reached: "not reached", never nan (JSON null)
+    assert "not reached" in proc.stdout and not re.search(r"\bnan\b", proc.stdout)
+    assert info["sensors"]["P1"]["peak"] is None
 
 
 def test_the_scene_matches_the_paper():

@@ -111,3 +111,15 @@ def test_a_solver_driven_without_run_can_record(tmp_path):
                "-d", str(tmp_path)])
     app.solver.solve()
     assert app.history.appended == 3               # the 3 steps (no start row: no run())
+
+
+def test_a_figure_not_reached_is_said_so():
+    """What has not happened yet (NaN, None, infinite) prints "not reached",
+    right-aligned to the column's width and without the unit; JSON null."""
+    from psph.solver.scene import NOT_REACHED, figure, json_safe
+
+    assert figure(0.4551, "7.3f", unit=" s") == "  0.455 s"
+    assert figure(23400.0, ".2f", 1e-3, " kPa") == "23.40 kPa"
+    assert figure(float("nan"), "13.3f", unit=" s") == "  not reached"
+    assert figure(None, ".2f") == figure(float("inf"), "+.1f") == NOT_REACHED
+    assert json_safe({"arrival": float("nan")}) == {"arrival": None}

@@ -44,6 +44,23 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
+#: how a report prints a figure that does not exist yet (NaN: a sensor the
+#: water has not reached, a window the run has not reached)
+NOT_REACHED = "not reached"
+
+
+def figure(value: Any, spec: str, scale: float = 1.0, unit: str = "") -> str:
+    """``value * scale`` formatted with ``spec`` (e.g. ``"7.3f"``) and
+    followed by ``unit``, or :data:`NOT_REACHED` (right-aligned to the
+    spec's width, no unit) when it is None, NaN or infinite: a short run
+    prints "not reached" for a sensor the water has not reached, never
+    ``nan``. Its JSON is null (:func:`json_safe`)."""
+    if value is None or not math.isfinite(float(value)):
+        width = spec.lstrip("<>^=+- 0#").split(".")[0]
+        return NOT_REACHED.rjust(int(width)) if width.isdigit() else NOT_REACHED
+    return format(float(value) * scale, spec) + unit
+
+
 class Scene(Application):
     """An application with a history, a timed run, a summary and a figure.
 
