@@ -267,3 +267,50 @@ def test_update_with_particle_weights_balances_them():
     if not np.array_equal(np.sort(before), np.sort(pa.properties["gid"][:pa.num_real_particles])):
         problems.append("a plain update rebalanced the cost-balanced ranks by count")
     assert_all_ranks(comm, problems, "particle weights")
+
+
+@pytest.mark.mpi
+def test_migration_moves_records_in_bounded_pieces():
+    # A rebalance can move a large share of a rank's particles; the records
+    # travel in rounds, so no rank packs or receives more than a piece.
+    comm = get_communicator()
+    r = comm.rank
+    rng = np.random.default_rng(11 + r)
+    pa = make_array(comm, 300 + 200 * r, rng, gid_base=10_000 * r)
+    # Rank r's extra particles lie where the next rank's will be: some ranks
+    # then receive ahead of sending (arrivals wait past the end for a round).
+    extra = make_array(comm, 250, rng, gid_base=10_000 * r + 5_000)
+    extra.properties["x"][:] = (r + 1) % comm.size / comm.size + 0.1 * rng.random(250)
+    pa.append_parray(extra)
+    count0, gids0 = census(comm, pa)
+    dec = recursive_coordinate_bisection(comm, positions(pa, 2), 2)
+    from psph.parallel.packing import record_dtype
+    item = record_dtype(pa, pa.properties).itemsize
+    piece = 7 * item * (comm.size - 1)
+    largest = [0, 0, 0]  # bytes sent, received, calls
+    plain = comm.alltoallv_flat
+
+    def recording(buf, sendcounts, recvcounts=None):
+        got, counts = plain(buf, sendcounts, recvcounts)
+        if buf.dtype == np.uint8:
+            largest[0] = max(largest[0], int(buf.size))
+            largest[1] = max(largest[1], int(got.size))
+            largest[2] += 1
+        return got, counts
+    comm.alltoallv_flat = recording
+    try:
+        moved = migrate(comm, [pa], dec, piece_bytes=piece)
+    finally:
+        del comm.alltoallv_flat
+    count1, gids1 = census(comm, pa)
+    problems = values_problems(pa)
+    if count1 != count0 or not np.array_equal(gids1, gids0):
+        problems.append("the set of particles changed")
+    if np.any(dec.owner_of(positions(pa, 2)) != r):
+        problems.append("particles are not on their owner")
+    if largest[0] > piece or largest[1] > piece:
+        problems.append(f"sent {largest[0]} and received {largest[1]} bytes at once; "
+                        f"the piece is {piece}")
+    if comm.size > 1 and (largest[2] < 3 or moved["fluid"] == (0, 0)):
+        problems.append(f"{largest[2]} rounds for {moved['fluid']} sent and received")
+    assert_all_ranks(comm, problems, "migrate in pieces")

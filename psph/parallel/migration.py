@@ -67,13 +67,25 @@ def leaving(pa: ParticleArray, decomposition: Decomposition, rank: int
     return cand[away], owner[away]
 
 
-def migrate_array(comm: Communicator, pa: ParticleArray, decomposition: Decomposition
-                  ) -> tuple[int, int]:
+#: The most bytes of particle records one rank sends, and the most it
+#: receives, in one round of a migration: a rebalance that moves a large
+#: share of the particles moves them in rounds, so no rank ever holds more
+#: than its particles plus two such pieces (the records of a whole share,
+#: packed and received at once, had made a 3-rank run's receiving rank peak
+#: 55 MB above the others at 1.2 x 10^6 particles).
+MIGRATION_PIECE_BYTES = 8 * 2 ** 20
+
+
+def migrate_array(comm: Communicator, pa: ParticleArray, decomposition: Decomposition,
+                  piece_bytes: int = MIGRATION_PIECE_BYTES) -> tuple[int, int]:
     """Send the local particles of ``pa`` that another rank owns to that rank.
 
-    Collective. Remote and ghost particles are dropped first. The particles
-    that arrive take the slots of those that left (then the end of the
-    array), so only the particles that move are copied. Returns the numbers
+    Collective. Remote and ghost particles are dropped first. The records
+    travel in rounds of at most ``piece_bytes`` sent and received per rank
+    (at least one particle per pair of ranks). The particles that arrive
+    take the slots of those already sent, then the new end of the array,
+    and only the particles that stay beyond the new count move down at the
+    end, so only the particles that move are copied. Returns the numbers
     of particles sent and received by this rank.
     """
     if decomposition.nparts != comm.size:
@@ -81,37 +93,60 @@ def migrate_array(comm: Communicator, pa: ParticleArray, decomposition: Decompos
                          f"for {comm.size} ranks")
     require_coordinates(pa, decomposition.dim)
     drop_non_local(pa)
-    me = comm.rank
+    me, size = comm.rank, comm.size
     n = pa.num_real_particles
-    if comm.size == 1:
+    if size == 1:
         pa.properties["pid"][:n] = me
         return 0, 0
     out, owner = leaving(pa, decomposition, me)
     order = np.argsort(owner, kind="stable")
-    counts = np.bincount(owner, minlength=comm.size).astype(np.int64)
+    out = out[order]
+    counts = np.bincount(owner, minlength=size).astype(np.int64)
+    recv_counts, _ = comm.alltoallv_flat(counts, np.ones(size, dtype=np.int64))
+    recv_counts = recv_counts.astype(np.int64)
     dtype = record_dtype(pa, pa.properties)
-    rec = pack(pa, out[order], dtype)
-    recv, _ = comm.alltoallv_flat(as_bytes(rec), counts * dtype.itemsize)
-    incoming = from_bytes(recv, dtype)
-    n_in, n_out = len(incoming), out.size
+    per_pair = max(1, int(piece_bytes) // (dtype.itemsize * (size - 1)))
+    most = int(max(counts.max(), recv_counts.max()))
+    rounds = int(comm.allreduce(-(-most // per_pair), "max"))
+    n_in, n_out = int(recv_counts.sum()), int(out.size)
     n_new = n - n_out + n_in
-    if n_in >= n_out:
+    extent = max(n, n_new)
+    if n_new > n:
         set_count(pa, n_new, keep=n)
-        write_particles(pa, np.concatenate([out, np.arange(n, n_new)]), incoming)
-    else:
-        # Survivors beyond the new end fill the holes below it, then the arrivals.
-        holes = out[out < n_new]
-        high = np.arange(n_new, n)
-        survivors = high[~np.isin(high, out, assume_unique=True)]
-        move_particles(pa, survivors, holes[:survivors.size])
-        write_particles(pa, holes[survivors.size:], incoming)
-        set_count(pa, n_new, keep=n_new)
+    free = np.arange(n, n_new)  # slots the arrivals may take, in turn
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    for r in range(rounds):
+        lo = r * per_pair
+        send = np.clip(counts - lo, 0, per_pair)
+        sent = out[np.concatenate([np.arange(a, a + k) for a, k in zip(first + lo, send)])]
+        rec = pack(pa, sent, dtype)
+        expect = np.clip(recv_counts - lo, 0, per_pair)
+        recv, _ = comm.alltoallv_flat(as_bytes(rec), send * dtype.itemsize,
+                                      expect * dtype.itemsize)
+        del rec
+        incoming = from_bytes(recv, dtype)
+        free = np.concatenate([free, sent])
+        short = len(incoming) - free.size
+        if short > 0:  # arrivals ahead of departures: room past the end, for now
+            set_count(pa, extent + short, keep=extent)
+            free = np.concatenate([free, np.arange(extent, extent + short)])
+            extent += short
+        write_particles(pa, free[:len(incoming)], incoming)
+        free = free[len(incoming):]
+        del recv, incoming
+    # What stays beyond the new end fills the slots still free below it.
+    high = np.arange(n_new, extent)
+    stay = high[~np.isin(high, free, assume_unique=True)]
+    move_particles(pa, stay, free[free < n_new][:stay.size])
+    set_count(pa, n_new, keep=n_new)
     pa.properties["pid"][:n_new] = me
     pa.align_particles()
-    return int(n_out), int(n_in)
+    return n_out, n_in
 
 
 def migrate(comm: Communicator, arrays: Iterable[ParticleArray],
-            decomposition: Decomposition) -> dict[str, tuple[int, int]]:
+            decomposition: Decomposition, piece_bytes: int = MIGRATION_PIECE_BYTES
+            ) -> dict[str, tuple[int, int]]:
     """:func:`migrate_array` for each array; returns name -> (sent, received)."""
-    return {pa.name: migrate_array(comm, pa, decomposition) for pa in arrays}
+    return {pa.name: migrate_array(comm, pa, decomposition, piece_bytes)
+            for pa in arrays}
