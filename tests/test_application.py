@@ -337,3 +337,48 @@ def test_a_float_option_must_be_finite(capsys):
         assert f"argument --speed: must be a finite number, got {bad!r}" in \
             capsys.readouterr().err
     assert WithSpeed(fname="f").arg_parse.parse_args(["--speed", "2.5"]).speed == 2.5
+
+
+class _SigintInWeakrefCallback(Tool):
+    """Sends SIGINT while a weakref callback runs (as h5py's do), where
+    Python prints the KeyboardInterrupt as "Exception ignored" and drops it."""
+
+    def __init__(self, at_step):
+        self.at_step, self.steps = at_step, 0
+
+    def pre_step(self, solver):
+        self.steps += 1
+        if self.steps == self.at_step:
+            import signal
+            import weakref
+
+            class Thing:
+                pass
+
+            thing = Thing()
+            ref = weakref.ref(thing, lambda r: signal.raise_signal(signal.SIGINT))
+            del thing
+            assert ref() is None
+
+
+class _Interrupted(PeriodicShear):
+    def create_tools(self):
+        self.sigint = _SigintInWeakrefCallback(at_step=2)
+        return [self.sigint]
+
+
+# the dropped KeyboardInterrupt is what the test makes happen
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_ctrl_c_stops_the_run_even_when_python_drops_the_keyboard_interrupt(tmp_path):
+    """A Ctrl-C during a weakref callback ran the run on to its end."""
+    app = _Interrupted(fname="periodic")
+    with pytest.raises(KeyboardInterrupt):
+        app.run(BASE[:-4] + ["--max-steps", "20", "--pfreq", "1", "-d", str(tmp_path)])
+    assert app.solver.iteration in (1, 2)
+    last = os.path.join(str(tmp_path), f"periodic_{app.solver.iteration}.hdf5")
+    with open(tmp_path / "periodic.log") as fh:
+        log = fh.read()
+    assert f"interrupted (Ctrl-C) at iteration {app.solver.iteration}" in log
+    assert f"the last complete output file is {last} (continue with --restart {last})" in log
+    import signal
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

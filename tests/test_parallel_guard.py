@@ -77,3 +77,12 @@ def test_serial_guard_reraises():
         msg = failure_message(comm, type(exc), exc, exc.__traceback__)
     assert msg.startswith("psph: rank 0 of 1 failed: ValueError: bad value\n")
     assert "Traceback" in msg
+
+
+def test_a_ctrl_c_is_one_line_without_a_traceback():
+    comm = SerialCommunicator()
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as exc:
+        msg = failure_message(comm, type(exc), exc, exc.__traceback__)
+    assert msg == "psph: rank 0 of 1 was interrupted (Ctrl-C, SIGINT); the whole job ends"

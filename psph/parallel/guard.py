@@ -36,7 +36,11 @@ from .communicator import Communicator, get_communicator
 
 def failure_message(comm: Communicator, exc_type: type[BaseException],
                     exc: BaseException, tb: TracebackType | None) -> str:
-    """The text printed for an exception: the psph line, then the traceback."""
+    """The text printed for an exception: the psph line, then the traceback
+    (none for Ctrl-C, whose traceback only says where the rank was)."""
+    if issubclass(exc_type, KeyboardInterrupt):
+        return (f"psph: rank {comm.rank} of {comm.size} was interrupted (Ctrl-C, "
+                "SIGINT); the whole job ends")
     head = f"psph: rank {comm.rank} of {comm.size} failed: {exc_type.__name__}: {exc}"
     body = "".join(traceback.format_exception(exc_type, exc, tb))
     return f"{head}\n{body}"

@@ -37,15 +37,18 @@ on each rank only its share of the file (:func:`psph.solver.io.load_share`).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import glob
 import json
 import logging
 import math
 import os
+import signal
 import sys
+import threading
 import time
-from typing import TYPE_CHECKING, Any, Callable, Sequence, TypeVar
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence, TypeVar
 
 import numpy as np
 
@@ -200,6 +203,37 @@ def _end_job_on_exit(method: F) -> F:
         with end_job_on_exit():
             return method(*args, **kwargs)
     return wrapper  # type: ignore[return-value]
+
+
+@contextlib.contextmanager
+def _interrupt_between_steps(solver: Solver) -> Iterator[None]:
+    """Ctrl-C (SIGINT) stops the run even when Python drops its
+    KeyboardInterrupt: one that arrives while a weakref callback or a
+    ``__del__`` runs (h5py's objects have them) is printed as "Exception
+    ignored" and the run went on. The handler notes the signal, and the
+    solver raises KeyboardInterrupt before its next step if it was dropped.
+    Only in the main thread and where SIGINT has Python's own handler."""
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield
+        return
+    caught: list[int] = []
+
+    def handler(signum: int, frame: Any) -> None:
+        caught.append(signum)
+        raise KeyboardInterrupt
+
+    def raise_if_caught(solver: Any) -> None:
+        if caught:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    solver.pre_step_callbacks.insert(0, raise_if_caught)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        solver.pre_step_callbacks.remove(raise_if_caught)
 
 
 def peak_rss_mib() -> float:
@@ -977,7 +1011,15 @@ class Application:
         assert solver is not None
         start = time.perf_counter()
         try:
-            solver.solve()
+            with _interrupt_between_steps(solver):
+                solver.solve()
+        except KeyboardInterrupt:
+            last = solver.last_output
+            logger.error("psph: interrupted (Ctrl-C) at iteration %d, t = %.6g; %s",
+                         solver.iteration, solver.t,
+                         f"the last complete output file is {last} (continue with "
+                         f"--restart {last})" if last else "no output file was written")
+            raise
         finally:
             if self.probes is not None:
                 self.probes.close()
