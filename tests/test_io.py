@@ -380,6 +380,21 @@ def test_a_directory_for_a_file_names_its_newest_output(tmp_path):
         load_share(tmp_path)
 
 
+def test_an_output_file_reserves_at_least_its_own_size(tmp_path, monkeypatch):
+    """Rank 0 claims the file's size before HDF5 writes (a full disk then
+    stops the run cleanly instead of crashing the process at exit). The
+    claim was the number of ranks in bytes: a disk with room for 1 byte
+    passed it, and the run died of a segmentation fault."""
+    from psph.solver.io import atomic
+    claimed = []
+    real = atomic.reserve_space
+    monkeypatch.setattr(atomic, "reserve_space",
+                        lambda tmp, nbytes: (claimed.append(nbytes), real(tmp, nbytes)))
+    pa = get_particle_array(name="fluid", x=np.arange(5000.0), y=np.ones(5000))
+    fn = dump(tmp_path / "big_0.hdf5", [pa], {"t": 0.0})
+    assert len(claimed) == 1 and claimed[0] >= os.path.getsize(fn) > 5000 * 16
+
+
 def test_damaged_headers_name_the_file(tmp_path):
     """Bytes spoiled in a file's first 2.5 KiB (its HDF5 superblock, root
     group and attributes): every reader either reads it or raises

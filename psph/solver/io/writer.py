@@ -198,9 +198,9 @@ def _file_size(arrays: list[ArrayData], plans: list[ArrayPlan]) -> int:
     return size
 
 
-def _write_in_turn(path: str, comm: Any, size: int, first: Callable[[str], None],
+def _write_in_turn(path: str, comm: Any, nbytes: int, first: Callable[[str], None],
                    append: Callable[[str], None]) -> None:
-    """Rank 0 reserves ``size`` bytes and runs ``first(tmp)``, then every
+    """Rank 0 reserves ``nbytes`` bytes and runs ``first(tmp)``, then every
     other rank ``append(tmp)`` in rank order; rank 0 renames the file once
     all succeeded. Collective."""
     rank, size = comm.rank, comm.size
@@ -210,7 +210,7 @@ def _write_in_turn(path: str, comm: Any, size: int, first: Callable[[str], None]
     if rank == 0:
         tmp = atomic.begin(path, "psph output file")
         try:
-            atomic.reserve_space(tmp, size)
+            atomic.reserve_space(tmp, nbytes)
             first(tmp)
         except Exception as exc:
             failure, cause = f"rank 0: {_describe(exc)}", exc
