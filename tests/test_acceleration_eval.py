@@ -294,6 +294,20 @@ def openmp_module():
     return make_evaluator([fluid, solid], groups, openmp=True).acceleration_eval.module
 
 
+def test_candidates_tested_in_small_blocks_match_numpy(monkeypatch, everything_module):
+    # Blocks of 3 candidates: every row of the stencil takes several blocks
+    # and a last partial one (the default block is larger than these rows).
+    import psph.codegen.cython_writer as writer
+    monkeypatch.setattr(writer, "CANDIDATE_BLOCK", 3)
+    fluid, solid = make_arrays(seed=5)
+    eq, groups = everything_groups()
+    ev = make_evaluator([fluid, solid], groups)
+    assert ev.acceleration_eval.module is not everything_module
+    assert "cdef long cand[3]" in ev.acceleration_eval.print_source()
+    ev.evaluate(t=0.3, dt=0.01)
+    check_everything(fluid, solid, eq, 0.3, 0.01)
+
+
 def test_openmp_equals_serial_bitwise(everything_module, openmp_module):
     results = []
     for openmp in (False, True):

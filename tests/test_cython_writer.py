@@ -8,7 +8,7 @@ import pytest
 
 from psph.base.kernels import CubicSpline
 from psph.base.utils import get_particle_array
-from psph.codegen.cython_writer import HEADER, write_cython
+from psph.codegen.cython_writer import CANDIDATE_BLOCK, HEADER, write_cython
 from psph.codegen.plan import build_plan
 from psph.sph.equation import Group
 
@@ -145,6 +145,21 @@ def test_each_symbol_is_computed_when_asked():
     # Symbols are computed after the neighbour test, and only once each.
     assert loop.index("continue") < loop.index("RIJ = sqrt(R2IJ)")
     assert loop.count("WIJ = ") == 1
+
+
+def test_a_loop_over_its_own_array_tests_candidates_in_blocks():
+    # fluid <- fluid in blocks of CANDIDATE_BLOCK, no branch on the test (a
+    # NaN distance passes, as with the branch); fluid <- solid one at a time
+    src = source([Group([E.CountsNeighbours("fluid", ["fluid", "solid"])])])
+    own, other = source_loop(src, 1, "fluid"), source_loop(src, 1, "solid")
+    assert f"for kb in range(cs_fluid[c + ix0], kend, {CANDIDATE_BLOCK}):" in own
+    assert "npass += not (R2IJ >= g_rs2 * hmax * hmax)" in own
+    assert own.index("npass += not") < own.index("s_idx = cand[k]") < \
+        own.index("f0_loop_fluid(")
+    assert "continue" not in own
+    assert "for k in range(cs_solid[c + ix0], cs_solid[c + ix1]):" in other
+    assert "if R2IJ >= g_rs2 * hmax * hmax:" in other and "cand" not in other
+    assert f"cdef long cand[{CANDIDATE_BLOCK}]" in neighbour_method(src, 1)
 
 
 def test_neighbour_criterion():

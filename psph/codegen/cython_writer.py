@@ -65,6 +65,16 @@ def _ptr(ctype: str, var: str, what: str) -> str:
 
 
 #: the grid fields of the Runner (from the neighbour search) and their C types
+#: Candidates a per-particle source loop of an array over itself tests
+#: before it evaluates the pairs that passed (0: test and evaluate one
+#: candidate at a time; see CythonWriter.blocked_test). The
+#: test then stores every candidate and counts those that pass, with no
+#: branch on its outcome; on a disordered lattice that outcome is
+#: unpredictable and a mispredicted branch per few candidates costs more
+#: than the second load of the pair's coordinates. The same pairs in the
+#: same order, with the same arithmetic: the same results, bit for bit.
+CANDIDATE_BLOCK = 64
+
 _GRID_FIELDS = {"g_o0": "double", "g_o1": "double", "g_o2": "double",
                 "g_icell": "double", "g_rs2": "double",
                 "g_n0": "long", "g_n1": "long", "g_n2": "long"}
@@ -711,6 +721,8 @@ class CythonWriter:
         symbols = in_order(set().union(*(sl.symbols for sl in sources)) | ALWAYS)
         decl = ["long s_idx, k, c, ix, iy, iz, cx, cy, cz, ix0, ix1, iy0, iy1, iz0, iz1",
                 "double hi, hj, hmax"]
+        if any(self.blocked_test(ps, sl) for sl in sources):
+            decl += ["long kb, kend, npass", f"long cand[{CANDIDATE_BLOCK}]"]
         if ps.has_loop_all:
             decl.append("long N_NBRS, k_nbr")
         sym_decl, load = self.symbol_locals(symbols, refs, ps.dest)
@@ -727,6 +739,17 @@ class CythonWriter:
         for sl in sources:
             out += self.source_loop(ps, sl, refs)
         return out + [""]
+
+    @staticmethod
+    def blocked_test(ps: Pass, sl: SourceLoop) -> bool:
+        """Whether source loop ``sl`` tests its candidates in blocks (see
+        :data:`CANDIDATE_BLOCK`): a loop of an array over itself without
+        ``loop_all``. Its rows of candidates are full (the particle is
+        among them) and about a third pass; over another array (a fluid
+        over its walls) most rows are empty or thin, and the second pass
+        over the passed ones costs more than the branches it saves (the dam
+        break's loops over the walls took 1.06x the time blocked)."""
+        return CANDIDATE_BLOCK > 0 and not sl.loop_all and sl.source == ps.dest
 
     def source_loop(self, ps: Pass, sl: SourceLoop, refs: _Refs) -> list[str]:
         dim = self.dim
@@ -750,10 +773,6 @@ class CythonWriter:
         cs = field(f"cs_{s}")
         if sl.loop_all:
             out.insert(1, "    N_NBRS = 0")
-        out += [f"{pad}c = {row}",
-                f"{pad}for k in range({cs}[c + ix0], {cs}[c + ix1]):"]
-        pad += "    "
-        out.append(f"{pad}s_idx = {field(f'cp_{s}')}[k]")
 
         def source(prop: str) -> str:
             return f"{field(_aname(s, prop))}[s_idx]"
@@ -761,12 +780,40 @@ class CythonWriter:
         wanted = sl.symbols | ALWAYS
         before = [sym for sym in PAIR_SYMBOLS if sym.in_test and sym.name in wanted]
         after = [sym for sym in PAIR_SYMBOLS if not sym.in_test and sym.name in wanted]
-        for sym in before:
-            out += [pad + line for line in sym.code(dim, source)]
-        out += [f"{pad}hj = {source('h')}",
-                f"{pad}hmax = hi if hi > hj else hj",
-                f"{pad}if R2IJ >= {field('g_rs2')} * hmax * hmax:",
-                f"{pad}    continue"]
+        test = [f"hj = {source('h')}", "hmax = hi if hi > hj else hj"]
+        out.append(f"{pad}c = {row}")
+        if self.blocked_test(ps, sl):
+            # Test a block of candidates without branching on the outcome
+            # (the passed ones' indices packed at the front of cand), then
+            # evaluate the pairs that passed, in the same order.
+            block = CANDIDATE_BLOCK
+            out += [f"{pad}kend = {cs}[c + ix1]",
+                    f"{pad}for kb in range({cs}[c + ix0], kend, {block}):",
+                    f"{pad}    npass = 0",
+                    f"{pad}    for k in range(kb, kb + {block} if kb + {block} < kend "
+                    "else kend):"]
+            tpad = pad + "        "
+            out.append(f"{tpad}s_idx = {field(f'cp_{s}')}[k]")
+            for sym in before:
+                out += [tpad + line for line in sym.code(dim, source)]
+            out += [tpad + line for line in test]
+            out += [f"{tpad}cand[npass] = s_idx",
+                    f"{tpad}npass += not (R2IJ >= {field('g_rs2')} * hmax * hmax)"]
+            pad += "    "
+            out += [f"{pad}for k in range(npass):", f"{pad}    s_idx = cand[k]"]
+            pad += "    "
+            for sym in before:
+                out += [pad + line for line in sym.code(dim, source)]
+            out.append(pad + test[0])
+        else:
+            out.append(f"{pad}for k in range({cs}[c + ix0], {cs}[c + ix1]):")
+            pad += "    "
+            out.append(f"{pad}s_idx = {field(f'cp_{s}')}[k]")
+            for sym in before:
+                out += [pad + line for line in sym.code(dim, source)]
+            out += [pad + line for line in test]
+            out += [f"{pad}if R2IJ >= {field('g_rs2')} * hmax * hmax:",
+                    f"{pad}    continue"]
         if sl.loop_all:
             # Collect the neighbours; loop_all runs on the whole list, then
             # the pairwise loops run over it (PySPH's order).
