@@ -95,6 +95,16 @@ def test_final_time_before_the_restart_time_is_an_error():
         s.check_settings()
 
 
+def test_a_restart_time_that_is_not_finite_is_an_error():
+    """A restart file whose solver data hold t = nan ran its steps to t = nan."""
+    s = Solver(dim=2, dt=1e-3, tf=0.1)
+    s.load_restart_state({"t": math.nan, "dt": 1e-3, "iteration": 20})
+    with pytest.raises(SolverSettingsError,
+                       match=r"the current time t = nan \(the restart time\) must be a "
+                             r"finite number"):
+        s.check_settings()
+
+
 class _NaNStep:
     """An integrator whose adaptive step comes out NaN."""
 

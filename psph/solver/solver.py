@@ -400,7 +400,8 @@ class Solver:
         """Raise :class:`SolverSettingsError` for settings that cannot run: a
         time step, final time or CFL number that is not positive and finite
         (they would loop forever or never end), a negative output frequency
-        or step limit, or a final time before the current (restart) time."""
+        or step limit, a current (restart) time that is not finite, or a final
+        time before it."""
         def bad(what: str) -> None:
             raise SolverSettingsError(f"Solver: {what}")
         if not _finite_positive(self.dt_user):
@@ -419,8 +420,11 @@ class Solver:
         bad_times = [t for t in self.output_at_times if not math.isfinite(t)]
         if bad_times:
             bad(f"output_at_times holds {bad_times[0]!r}; every time must be finite")
+        where = " (the restart time)" if self.restarted else ""
+        if not (isinstance(self.t, (int, float)) and math.isfinite(self.t)):
+            # (a NaN time passes every comparison below and the run stepped on at t = nan)
+            bad(f"the current time t = {self.t!r}{where} must be a finite number")
         if self.tf < self.t - 1e-12 * max(1.0, abs(self.t)):
-            where = " (the restart time)" if self.restarted else ""
             bad(f"the final time tf = {self.tf:.6g} is before the current time t = "
                 f"{self.t:.6g}{where}: there is nothing to run; give a later final time")
 
