@@ -207,7 +207,9 @@ def test_radius_larger_than_period_is_an_error():
     pa = make_fluid(comm, 2, False, 200)
     pa.properties["h"][:] = 0.6
     pm = ParallelManager([pa], dim=2, comm=comm, domain=domain_for("y"))
-    with pytest.raises(ValueError, match="not smaller than the period 1.0 in y"):
+    # (the manager refuses a period below two radii, as the serial DomainManager)
+    with pytest.raises(ValueError, match=r"the periodic length in y \(1.0\) is shorter than "
+                                         "twice the interaction radius"):
         pm.distribute()
 
 

@@ -163,6 +163,14 @@ def test_bad_arguments():
     fluid.properties["gid"][3] = fluid.properties["gid"][4]
     with pytest.raises(ValueError, match="'fluid' has repeated global ids"):
         ParallelManager([fluid, wall], dim=2, comm=comm).distribute()
+    # As the serial DomainManager: a period below two interaction radii
+    # (here 2 * 0.6) is refused; a 5-rank run of PySPH's taylor_green.py
+    # --nx 4 ran where the serial one stopped.
+    wide = get_particle_array(name="wide", x=[0.1, 0.5], y=[0.5, 0.5], h=0.3)
+    with pytest.raises(ValueError, match=r"the periodic length in x \(1.0\) is shorter than "
+                                         r"twice the interaction radius \(2 \* 0.6 = 1.2\)"):
+        ParallelManager([wide], dim=2, comm=comm,
+                        domain=PeriodicBox(periodic_in_x=True)).distribute()
     nocoords = get_particle_array(name="blob", x=[0.0], h=0.1)
     nocoords.remove_property("y")
     with pytest.raises(KeyError, match="'blob' has no coordinate property y needed in 2D"):

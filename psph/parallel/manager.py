@@ -283,6 +283,20 @@ class ParallelManager:
         self.last_migration = migrate(self.comm, self._ordered(), self.decomposition)
         self.timers["migrate"] += time.perf_counter() - t0
 
+    def _check_periods(self) -> None:
+        """A period shorter than twice the interaction radius is refused, as
+        the serial DomainManager refuses it: a pair could then interact
+        through two images, and the ranks ran on (the same on every rank:
+        the radius is reduced over them)."""
+        r = self.interaction_radius
+        for d in self._periodic_axes:
+            length = float(self.periodicity.length[d])
+            if length < 2.0 * r:
+                raise ValueError(
+                    f"ParallelManager: the periodic length in {AXES[d]} ({length}) is "
+                    f"shorter than twice the interaction radius (2 * {r:.6g} = "
+                    f"{2.0 * r:.6g}); enlarge the box or reduce h")
+
     def _exchange_halos(self) -> None:
         t0 = time.perf_counter()
         arrays = self._ordered()
@@ -299,6 +313,7 @@ class ParallelManager:
                            "needed for the interaction radius")
         hmax = self.comm.allreduce(hmax, "max")
         self.interaction_radius = self.radius_scale * hmax if np.isfinite(hmax) else 0.0
+        self._check_periods()
         built_radius = self.interaction_radius * (1.0 + self.skin)
         assert self.decomposition is not None
         self.halo.exchange(arrays, self.decomposition, built_radius)
