@@ -167,3 +167,32 @@ def test_parallel_decomposition(dim, layout):
     if not np.array_equal(counts, dec.part_weights):
         problems.append("part_weights differ from the counts")
     assert_all_ranks(comm, problems, f"decomposition {layout} {dim}D")
+
+
+def test_bisection_in_pieces_cuts_where_in_one_piece(monkeypatch):
+    from psph.parallel import decomposition
+    rng = np.random.default_rng(3)
+    pos, w = clustered(rng, 5000, 3), rng.random(5000)
+    whole = recursive_coordinate_bisection(SerialCommunicator(), pos, 3, weights=w, nparts=5)
+    monkeypatch.setattr(decomposition, "HISTOGRAM_CHUNK", 700)
+    pieces = recursive_coordinate_bisection(SerialCommunicator(), pos, 3, weights=w, nparts=5)
+    assert np.array_equal(pieces.axis, whole.axis)
+    assert np.allclose(pieces.cut, whole.cut, rtol=1e-12, atol=0)
+    assert np.array_equal(pieces.owner_of(pos), whole.owner_of(pos))
+
+
+def test_bisection_holds_few_bytes_per_particle():
+    # A rank bisects its whole share at every rebalance; its temporaries
+    # (about 160 bytes per particle before they were binned in pieces) set
+    # a 3-rank run's peak memory.
+    import tracemalloc
+    rng = np.random.default_rng(4)
+    n = 200_000
+    pos, w = uniform(rng, n, 3), rng.random(n)
+    tracemalloc.start()
+    try:
+        recursive_coordinate_bisection(SerialCommunicator(), pos, 3, weights=w, nparts=3)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak / n < 80, f"{peak / n:.0f} bytes per particle"

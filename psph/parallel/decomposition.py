@@ -99,6 +99,15 @@ class Decomposition:
         part whose open box holds them.
         """
         pos = _as_positions(positions, self.dim, "owner_of")
+        n = pos.shape[0]
+        if n <= HISTOGRAM_CHUNK:
+            return self._owners(pos)
+        out = np.empty(n, dtype=np.int32)  # in pieces: bounded temporaries
+        for lo in range(0, n, HISTOGRAM_CHUNK):
+            out[lo:lo + HISTOGRAM_CHUNK] = self._owners(pos[lo:lo + HISTOGRAM_CHUNK])
+        return out
+
+    def _owners(self, pos: np.ndarray) -> np.ndarray:
         node = np.zeros(pos.shape[0], dtype=np.int64)
         for _ in range(self.depth):
             inner = np.flatnonzero(self.leaf[node] < 0)
@@ -293,18 +302,26 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
     ai = amap[pnode]
     sel = np.flatnonzero(ai >= 0)
     nid = ai[sel]
+    del ai
 
     # Extent of each node's particles (min and -max in one allreduce).
     ext = np.full((m, 2 * dim), np.inf)
     if sel.size:
         # Per-node minima over segments of the node-sorted particles
-        # (reduceat: np.minimum.at is some 20 times slower).
+        # (reduceat: np.minimum.at is some 20 times slower), one axis at a
+        # time (a sorted copy of all coordinates would cost 24 bytes each).
         order = np.argsort(nid, kind="stable")
-        snid, spos = nid[order], pos[sel][order]
+        snid = nid[order]
         starts = np.flatnonzero(np.r_[True, snid[1:] != snid[:-1]])
         nodes = snid[starts]
-        ext[nodes, :dim] = np.minimum.reduceat(spos, starts, axis=0)
-        ext[nodes, dim:] = -np.maximum.reduceat(spos, starts, axis=0)
+        del snid
+        ssel = sel[order]
+        del order
+        for d in range(dim):
+            col = pos[ssel, d]
+            ext[nodes, d] = np.minimum.reduceat(col, starts)
+            ext[nodes, dim + d] = -np.maximum.reduceat(col, starts)
+        del ssel, col
     ext = comm.allreduce(ext, "min")
     pmin, pmax = ext[:, :dim], -ext[:, dim:]
     has = np.isfinite(pmin[:, 0])
@@ -319,8 +336,6 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
     b = np.where(has, pmax[rows, axis], mid)
     frac = np.array([(tree.nranks[k] // 2) / tree.nranks[k] for k in active])
 
-    coord = pos[sel, axis[nid]]
-    wsel = w[sel]
     best_err = np.full(m, np.inf)
     best_cut = a.copy()
     done = ~(b > a)
@@ -328,10 +343,7 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
     total = np.zeros(m)
     for it in range(max_iter):
         width = (b - a) / bins
-        k = _bin_index(coord, a[nid], width[nid], bins)
-        # (bincount of nothing is int64 even with weights: keep every rank float)
-        hist = np.bincount(nid * (bins + 2) + k + 1, weights=wsel,
-                           minlength=m * (bins + 2)).astype(np.float64).reshape(m, bins + 2)
+        hist = _histogram(pos, w, sel, nid, axis, a, width, bins, m)
         hist = comm.allreduce(hist, "sum")
         # cum[:, j] = weight with coordinate < a + j * width, j = 0..bins.
         cum = np.cumsum(hist, axis=1)[:, :bins + 1]
@@ -358,6 +370,30 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
     # Empty nodes are cut through the middle of their box.
     cut = np.where(total > 0, best_cut, mid)
     return axis, cut
+
+
+#: particles binned at once by :func:`_histogram` (bounds its temporaries,
+#: some 50 bytes per particle, to a few MB)
+HISTOGRAM_CHUNK = 1 << 16
+
+
+def _histogram(pos: np.ndarray, w: np.ndarray, sel: np.ndarray, nid: np.ndarray,
+               axis: np.ndarray, a: np.ndarray, width: np.ndarray, bins: int,
+               m: int) -> np.ndarray:
+    """``(m, bins + 2)`` weights of particles ``sel`` (of nodes ``nid``) in the
+    bins of their node's axis (below and above the range at the ends), in
+    pieces of :data:`HISTOGRAM_CHUNK` particles."""
+    hist = np.zeros(m * (bins + 2))
+    for lo in range(0, sel.size, HISTOGRAM_CHUNK):
+        s, q = sel[lo:lo + HISTOGRAM_CHUNK], nid[lo:lo + HISTOGRAM_CHUNK]
+        k = _bin_index(pos[s, axis[q]], a[q], width[q], bins)
+        # (bincount of nothing is int64 even with weights: keep every rank float)
+        piece = np.bincount(q * (bins + 2) + k + 1, weights=w[s], minlength=m * (bins + 2))
+        if lo == 0:
+            hist = piece.astype(np.float64)
+        else:
+            hist += piece
+    return hist.reshape(m, bins + 2)
 
 
 def _bin_index(x: np.ndarray, a: np.ndarray, width: np.ndarray, bins: int) -> np.ndarray:
