@@ -340,6 +340,34 @@ def test_adami_walls_push_a_particle_that_got_inside_back_out(tmp_path):
     assert np.hypot(fluid.u, fluid.v).max() < 0.01 * c0
 
 
+def test_the_safety_net_holds_a_fast_particle_at_a_corner(tmp_path):
+    """The fluid particle in the still tank's bottom corner, shot into the
+    corner along the diagonal at 0.3 c0 (three times the fastest flow a
+    weakly compressible scene is made for): with ``SolidWallRepulsion`` it
+    gets at most a quarter spacing past the faces and is back in the tank
+    by t = 0.05 s; without it, it got 0.31 spacings in and was still in
+    the wall. (It gives way between 0.3 and 0.6 c0: the net's barrier, the
+    potential k c0^2 (1 - phi0)^2 / 2, is finite.) The equations of the
+    still tank above: no new compile."""
+    c0 = 10.0 * np.sqrt(-G * 1.0)
+    fluid, boundary = still_tank(c0, width=1.0)
+    i = int(np.argmin(fluid.x + fluid.y))
+    fluid.u[i] = fluid.v[i] = -0.3 * c0 / np.sqrt(2.0)
+    s = make_scheme(wall="adami", nu=1e-3, c0=c0, alpha=0.25)
+    s.setup_properties([fluid, boundary])
+    s.configure_solver(kernel=QuinticSpline(dim=2), tf=0.05, adaptive_timestep=True, cfl=0.3)
+    solver = s.get_solver()
+    solver.set_output_directory(str(tmp_path))
+    solver.set_disable_output(True)
+    solver.show_progress = False
+    solver.setup([fluid, boundary], s.get_equations())
+    deepest = []
+    solver.add_post_step_callback(lambda _: deepest.append(min(fluid.x.min(), fluid.y.min())))
+    solver.solve()
+    assert min(deepest) > -0.25 * DX
+    assert ((fluid.x > 0) & (fluid.x < 1.0) & (fluid.y > 0)).all()
+
+
 def test_sph_evaluator_runs_the_scheme_equations():
     particles = tank_arrays()
     s = make_scheme(hg_correction=True, update_h=True)
