@@ -11,6 +11,9 @@ rank when -1):
 - ``nan-x``: ``post_step`` sets the first particle's x to NaN.
 
 ``--bad-mass negative|zero|nan`` and ``--z-offset Z`` spoil the particles.
+``--hang-restart-read`` makes reading the restart file's metadata never
+return while holding the GIL (as libhdf5 does on some damaged files), with a
+bound of 1 s on it.
 """
 
 import os
@@ -33,6 +36,17 @@ class FaultyShear(PeriodicShear):
         group.add_argument("--fault-step", type=int, default=2)
         group.add_argument("--bad-mass", default=None)
         group.add_argument("--z-offset", type=float, default=0.0)
+        group.add_argument("--hang-restart-read", action="store_true")
+
+    def consume_user_options(self):
+        if self.options.hang_restart_read:
+            import ctypes
+
+            from psph.solver import io
+            from psph.solver.io import deadline
+            deadline.RESTART_HEADER_SECONDS = 1.0
+            # a C call that holds the GIL and does not return
+            io.file_info = lambda path: ctypes.PyDLL(None).sleep(600)
 
     def create_particles(self):
         (fluid,) = super().create_particles()

@@ -872,3 +872,16 @@ def test_load_share_of_a_file_without_bookkeeping(tmp_path):
     part = io.load_share(tmp_path / "a.hdf5", 1, 2)["arrays"]["fluid"]
     assert np.array_equal(part.gid, [3, 4, 5]) and np.all(part.tag == 0)
     assert part.num_real_particles == 3 and same_bits(part.x, fluid.x[3:])
+
+
+def test_a_bounded_block_that_never_returns_ends_the_process_with_the_message():
+    code = ("import ctypes\n"
+            "from psph.solver.io.deadline import end_process_after\n"
+            "with end_process_after(0.1, 'quick'):\n"
+            "    pass\n"
+            "with end_process_after(1.0, 'psph: stuck reading X'):\n"
+            "    ctypes.PyDLL(None).sleep(600)  # holds the GIL, as libhdf5's loop\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == -15, out
+    assert out.stderr.strip().splitlines() == ["psph: stuck reading X"], out

@@ -143,6 +143,19 @@ def test_zero_mass_and_z_in_2d_are_warnings(tmp_path):
            "a 2D run ignores z" in out, out
 
 
+def test_a_restart_read_that_never_returns_ends_the_run_naming_the_file(tmp_path):
+    """libhdf5 loops forever, holding the GIL, on some damaged metadata: a
+    serial restart from such a file hung."""
+    path = os.path.join(tmp_path, "fault_2.hdf5")
+    open(path, "wb").close()  # (never read: the read of its metadata does not return)
+    for ranks in (1, 2):
+        code, out, _ = run_app(tmp_path / f"again{ranks}", "--restart", path, "--max-steps",
+                               "4", "--hang-restart-read", ranks=ranks, timeout=60)
+        assert code != 0, out
+        assert f"psph: reading the metadata of the restart file {path!r} has not finished " \
+               "in 1 s: the file is damaged" in out, out
+
+
 def test_tf_below_the_restart_time_is_an_error(tmp_path):
     code, out, _ = run_app(tmp_path, "--max-steps", "4", "--pfreq", "2")
     assert code == 0, out

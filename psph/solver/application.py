@@ -632,6 +632,27 @@ class Application:
             from ..parallel.guard import install_abort_on_exception
             install_abort_on_exception(self.comm)
 
+    def _probe_restart_file(self, path: str) -> None:
+        """Rank 0 reads the restart file's metadata under a bound
+        (:mod:`psph.solver.io.deadline`): libhdf5 loops forever on some
+        damaged metadata, where a serial restart hung and an MPI one waited
+        for the collective watchdog. Its errors are left to the read that
+        follows, which names them as before. Collective."""
+        from .io import deadline
+        if self.comm.rank == 0:
+            seconds = deadline.RESTART_HEADER_SECONDS
+            with deadline.end_process_after(
+                    seconds, f"psph: reading the metadata of the restart file {path!r} has "
+                    f"not finished in {seconds:.0f} s: the file is damaged (libhdf5 loops "
+                    "forever on some damaged HDF5 metadata), so the run is stopped; "
+                    "restart from another output file"):
+                try:
+                    io.file_info(path)
+                except Exception:
+                    pass
+        if self.comm.size > 1:
+            self.comm.barrier()
+
     def _share_cores_among_ranks(self) -> None:
         """With ``--openmp`` under MPI, each rank runs its share of its
         machine's cores in OpenMP threads (OpenMP's default, every core for
@@ -691,6 +712,7 @@ class Application:
             # to check the file against; one made whole is not made at all.
             if per_rank:
                 self.particles = list(self.create_particles_share(Share.nothing()))
+            self._probe_restart_file(o.restart)
             restart_data = io.load_share(o.restart, rank, size, buffer_bytes=buffer_bytes)
             self.particles = self._particles_from_restart(restart_data["arrays"],
                                                           restart_data.get("parameters"))
