@@ -53,6 +53,22 @@ def census(comm, pa):
     return allg.size, allg
 
 
+def migrated_problems(comm, pa, dec, before):
+    """What is wrong after a migration: the set of particles (against
+    ``before``, a :func:`census`), values, owners, pid and tag."""
+    count1, gids1 = census(comm, pa)
+    problems = values_problems(pa)
+    if count1 != before[0] or not np.array_equal(gids1, before[1]):
+        problems.append("the set of particles changed")
+    owner = dec.owner_of(positions(pa, 2))
+    if np.any(owner != comm.rank):
+        problems.append(f"{np.count_nonzero(owner != comm.rank)} particles are not on "
+                        "their owner")
+    if np.any(pa.properties["pid"] != comm.rank) or np.any(pa.properties["tag"] != 0):
+        problems.append("pid/tag not set")
+    return problems
+
+
 @pytest.mark.mpi
 def test_migrate_moves_each_particle_to_its_owner_once():
     comm = get_communicator()
@@ -62,15 +78,7 @@ def test_migrate_moves_each_particle_to_its_owner_once():
     count0, gids0 = census(comm, pa)
     dec = recursive_coordinate_bisection(comm, positions(pa, 2), 2)
     moved = migrate(comm, [pa], dec)
-    count1, gids1 = census(comm, pa)
-    problems = values_problems(pa)
-    if count1 != count0 or not np.array_equal(gids1, gids0):
-        problems.append("the set of particles changed")
-    owner = dec.owner_of(positions(pa, 2))
-    if np.any(owner != r):
-        problems.append(f"{np.count_nonzero(owner != r)} particles are not on their owner")
-    if np.any(pa.properties["pid"] != r) or np.any(pa.properties["tag"] != 0):
-        problems.append("pid/tag not set")
+    problems = migrated_problems(comm, pa, dec, (count0, gids0))
     sent = comm.allreduce(moved["fluid"][0], "sum")
     received = comm.allreduce(moved["fluid"][1], "sum")
     if sent != received or (comm.size > 1 and sent == 0):
@@ -302,12 +310,7 @@ def test_migration_moves_records_in_bounded_pieces():
         moved = migrate(comm, [pa], dec, piece_bytes=piece)
     finally:
         del comm.alltoallv_flat
-    count1, gids1 = census(comm, pa)
-    problems = values_problems(pa)
-    if count1 != count0 or not np.array_equal(gids1, gids0):
-        problems.append("the set of particles changed")
-    if np.any(dec.owner_of(positions(pa, 2)) != r):
-        problems.append("particles are not on their owner")
+    problems = migrated_problems(comm, pa, dec, (count0, gids0))
     if largest[0] > piece or largest[1] > piece:
         problems.append(f"sent {largest[0]} and received {largest[1]} bytes at once; "
                         f"the piece is {piece}")
