@@ -95,6 +95,16 @@ def test_final_time_before_the_restart_time_is_an_error():
         s.check_settings()
 
 
+def test_a_restart_time_that_is_not_finite_is_an_error():
+    """A restart file whose solver data hold t = nan ran its steps to t = nan."""
+    s = Solver(dim=2, dt=1e-3, tf=0.1)
+    s.load_restart_state({"t": math.nan, "dt": 1e-3, "iteration": 20})
+    with pytest.raises(SolverSettingsError,
+                       match=r"the current time t = nan \(the restart time\) must be a "
+                             r"finite number"):
+        s.check_settings()
+
+
 class _NaNStep:
     """An integrator whose adaptive step comes out NaN."""
 
@@ -131,6 +141,19 @@ def test_zero_mass_and_z_in_2d_are_warnings(tmp_path):
     assert "array 'fluid': 1 particles have zero mass (first gid 3)" in out, out
     assert "array 'fluid': 144 particles have z != 0 in a 2D run (first gid 0, z = 0.5); " \
            "a 2D run ignores z" in out, out
+
+
+def test_a_restart_read_that_never_returns_ends_the_run_naming_the_file(tmp_path):
+    """libhdf5 loops forever, holding the GIL, on some damaged metadata: a
+    serial restart from such a file hung."""
+    path = os.path.join(tmp_path, "fault_2.hdf5")
+    open(path, "wb").close()  # (never read: the read of its metadata does not return)
+    for ranks in (1, 2):
+        code, out, _ = run_app(tmp_path / f"again{ranks}", "--restart", path, "--max-steps",
+                               "4", "--hang-restart-read", ranks=ranks, timeout=60)
+        assert code != 0, out
+        assert f"psph: reading the metadata of the restart file {path!r} has not finished " \
+               "in 1 s: the file is damaged" in out, out
 
 
 def test_tf_below_the_restart_time_is_an_error(tmp_path):
