@@ -229,6 +229,35 @@ def test_particles_leaving_the_domain_are_removed_as_in_the_serial_run():
 
 
 @pytest.mark.mpi(min_size=2)
+def test_a_removal_on_one_rank_leaves_every_rank_the_same_domain_update():
+    """A particle that leaves on one rank only: every rank has the (collective)
+    domain update pending after the check, also when post-stage callbacks
+    had already run it (without that the removing rank alone ran it at the
+    next output while the others wrote the file, and the run hung)."""
+    comm = get_communicator()
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    from leaving_app import LeavingBlock
+
+    class WithPostStage(LeavingBlock):
+        def post_stage(self, current_time, dt, stage):
+            pass
+
+    app = WithPostStage(fname="leaving")
+    app.run(["-q", "--disable-output", "--max-steps", "1"])
+    solver = app.solver
+    integ = solver._integ
+    integ.flush_domain()  # (as a post-stage callback leaves it)
+    pa = solver.particles[0]
+    if comm.rank == 0:
+        pa.x[0] = 1.5  # out of the bounds, on this rank only
+    solver.check_health(remove_leaving=True)
+    pending = comm.allgather(bool(integ._domain_stale))
+    assert_all_ranks(comm, [] if all(pending) else [f"domain update pending: {pending}"])
+    integ.flush_domain()
+    assert solver.removed_totals() == {"fluid": 1}
+
+
+@pytest.mark.mpi(min_size=2)
 def test_solver_balances_by_model_then_by_rank_speed():
     """The first load check rebalances by the cost model (counts are not
     costs in the dam break); later, a rank that measures itself slower than

@@ -832,6 +832,13 @@ class Solver:
                     i = int(np.flatnonzero(bad)[0])
                     self._fail(pa, i, f"the particle left the domain: {prop} = "
                                f"{c[i]:.6g} outside [{lo}, {hi}]", when)
+        if remove_leaving and self.out_of_bounds == "remove" and self.bounds is not None \
+                and self.comm.size > 1:
+            # On every rank, whether it removed particles or not: the domain
+            # update that follows is collective, and a rank that alone had
+            # it pending (after post-stage callbacks had run it) ran it alone
+            # at the next output while the others wrote the file: a hang.
+            self._integ.update_domain()
 
     def _remove_leaving(self, pa: ParticleArray, coords: tuple[str, ...]) -> None:
         """Take the real particles of ``pa`` that are outside ``bounds`` out of
@@ -869,7 +876,8 @@ class Solver:
                            idx.size - REMOVED_NAMED)
         pa.remove_particles(idx)
         self.removed[pa.name] = total
-        # the halos, periodic ghosts and neighbour cells are built anew
+        # the halos, periodic ghosts and neighbour cells are built anew (under
+        # MPI on every rank: see check_health)
         self._integ.update_domain()
 
     def _last_good(self) -> str:
