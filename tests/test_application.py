@@ -456,5 +456,6 @@ def test_ctrl_c_stops_the_run_even_when_python_drops_the_keyboard_interrupt(tmp_
         log = fh.read()
     assert f"interrupted (Ctrl-C) at iteration {app.solver.iteration}" in log
     assert f"the last complete output file is {last} (continue with --restart {last})" in log
+    assert "psph: periodic, 64 particles (fluid: 64), " in log  # not "64 (fluid: 64) particles"
     import signal
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

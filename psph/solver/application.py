@@ -778,7 +778,7 @@ class Application:
         if rank == 0:
             bi = solver._ae.build_info
             assert bi is not None
-            logger.info("psph: %s, %s particles, %s", self.fname, summary,
+            logger.info("psph: %s, %s, %s", self.fname, summary,
                         f"compiled in {bi.seconds:.2f} s" if bi.compiled
                         else f"loaded cached module in {bi.seconds:.3f} s")
         self._add_callbacks(self, Application)
@@ -911,7 +911,7 @@ class Application:
         counts = {k: int(self.comm.allreduce(v, "sum")) for k, v in counts.items()}
         total = sum(counts.values())
         ranks = f" on {self.comm.size} ranks" if self.comm.size > 1 else ""
-        return f"{total} ({', '.join(f'{k}: {v}' for k, v in counts.items())}){ranks}"
+        return f"{total} particles ({', '.join(f'{k}: {v}' for k, v in counts.items())}){ranks}"
 
     def _particles_from_restart(self, loaded: dict[str, ParticleArray],
                                 parameters: dict[str, Any] | None = None
