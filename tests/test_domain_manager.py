@@ -372,3 +372,18 @@ def test_skin_keeps_ghosts_while_they_hold_every_neighbour(dim, periodic):
     assert dm.n_rebuilds == 4
     with pytest.raises(ValueError, match="skin must be >= 0"):
         dm.skin = -0.1
+
+
+def test_refresh_follows_a_property_made_anew_with_another_layout():
+    """A property removed and added again with another stride (or type) is
+    copied with its new row width, not the one of the earlier refreshes."""
+    fluid, wall, dm, lo, hi = scene(2, (True, True, False), seed=7)
+    LinkedListNNPS(2, [fluid, wall], domain=dm)
+    gidx, orig = dm.ghost_indices("fluid"), dm.ghost_origin("fluid")
+    dm.refresh("fluid", ["rho"])
+    fluid.remove_property("rho")
+    fluid.add_property("rho", stride=2)
+    rho = fluid.properties["rho"].reshape(-1, 2)
+    rho[:] = np.arange(rho.size, dtype=np.float64).reshape(-1, 2)
+    dm.refresh("fluid", ["rho"])
+    np.testing.assert_array_equal(rho[gidx], rho[orig])

@@ -113,9 +113,9 @@ class DomainManager:
         # Per array name: ghost positions in the array, their originals, shifts,
         # and the gid array object they refer to (replaced on any resize).
         self._ghosts: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, object]] = {}
-        #: (array name, properties) -> their bytes per particle and shift
-        #: columns, for the compiled copy (see _rows_layout)
-        self._layouts: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        #: (array name, properties) -> the array's version, their bytes per
+        #: particle and shift columns, for the compiled copy (see _rows_layout)
+        self._layouts: dict[tuple, tuple[int, np.ndarray, np.ndarray]] = {}
 
     # PySPH's names for the box and its periodicity.
     xmin = property(lambda self: float(self.lo[0]), doc="lower x bound")
@@ -403,17 +403,20 @@ class DomainManager:
     def _rows_layout(self, pa: ParticleArray, props: list[str]
                      ) -> tuple[np.ndarray, np.ndarray]:
         """Bytes per particle and shift column (-1: none) of each property,
-        worked out once per array and list of properties."""
+        worked out once per array and list of properties while the array's
+        ``version`` holds (a property removed and added again with another
+        stride or type must not be copied with its old row width)."""
         key = (pa.name, tuple(props))
-        layout = self._layouts.get(key)
-        if layout is None:
-            layout = (np.array([pa.stride[p] * pa.properties[p].dtype.itemsize
-                                for p in props], dtype=np.int64),
-                      np.array([_AXES.index(p) if p in _AXES else -1 for p in props],
-                               dtype=np.int64))
-            if len(self._layouts) > 64:  # (callers that refresh ever new lists)
-                self._layouts.clear()
-            self._layouts[key] = layout
+        cached = self._layouts.get(key)
+        if cached is not None and cached[0] == pa.version:
+            return cached[1], cached[2]
+        layout = (np.array([pa.stride[p] * pa.properties[p].dtype.itemsize
+                            for p in props], dtype=np.int64),
+                  np.array([_AXES.index(p) if p in _AXES else -1 for p in props],
+                           dtype=np.int64))
+        if len(self._layouts) > 64:  # (callers that refresh ever new lists)
+            self._layouts.clear()
+        self._layouts[key] = (pa.version, *layout)
         return layout
 
     def permute(self, array_name: str, order: np.ndarray) -> None:
