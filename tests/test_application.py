@@ -1,7 +1,6 @@
 """Application: PySPH's hooks, options, read_info and output_files."""
 
 import json
-import logging
 import os
 import re
 
@@ -103,17 +102,18 @@ def test_output_files_and_read_info(tmp_path):
         other.read_info(str(tmp_path))
 
 
-def test_pysph_options(tmp_path, caplog):
+def test_pysph_options(tmp_path, capsys):
     app = PeriodicShear(fname="opts")
     argv = BASE[:-4] + ["-d", str(tmp_path), "--timestep", "1e-3", "--n-damp", "3",
                         "--max-steps", "3", "--no-openmp", "--nnps", "sfc",
                         "--detailed-output", "--with-zoltan", "-v", "debug", "--disable-output"]
-    with caplog.at_level(logging.INFO, logger="psph"):
-        app.setup(argv)
+    app.setup(argv)
     s = app.solver
     assert s.dt_user == 1e-3 and s.n_damp == 3 and app.options.openmp is False
     assert app.options.loglevel == "debug"
-    text = caplog.text
+    # The application's console handler writes to stdout and does not pass
+    # records up to the root logger (where caplog listens).
+    text = capsys.readouterr().out
     assert "--detailed-output has no effect" in text
     assert "--with-zoltan has no effect" in text
     assert "--nnps sfc" in text
