@@ -53,6 +53,12 @@ from .particle_array import Ghost, Local, ParticleArray
 _AXES = ("x", "y", "z")
 
 
+def _row_bytes(pa: ParticleArray, names: list[str]) -> np.ndarray:
+    """Bytes per particle of each of ``names`` (the compiled row copy's widths)."""
+    return np.array([pa.stride[p] * pa.properties[p].dtype.itemsize for p in names],
+                    dtype=np.int64)
+
+
 class DomainManager:
     """A box, periodic in some directions, that makes ghost particles.
 
@@ -338,8 +344,7 @@ class DomainManager:
             return
         props = pa.properties
         names = list(props)
-        widths = np.array([pa.stride[p] * props[p].dtype.itemsize for p in names],
-                          dtype=np.int64)
+        widths = _row_bytes(pa, names)
         # (a coordinate that no ghost shifts is copied as it is)
         axes = np.array([_AXES.index(p) if p in _AXES and np.any(shift[:, _AXES.index(p)])
                          else -1 for p in names], dtype=np.int64)
@@ -410,8 +415,7 @@ class DomainManager:
         cached = self._layouts.get(key)
         if cached is not None and cached[0] == pa.version:
             return cached[1], cached[2]
-        layout = (np.array([pa.stride[p] * pa.properties[p].dtype.itemsize
-                            for p in props], dtype=np.int64),
+        layout = (_row_bytes(pa, props),
                   np.array([_AXES.index(p) if p in _AXES else -1 for p in props],
                            dtype=np.int64))
         if len(self._layouts) > 64:  # (callers that refresh ever new lists)
