@@ -447,9 +447,19 @@ class _Interrupted(PeriodicShear):
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_ctrl_c_stops_the_run_even_when_python_drops_the_keyboard_interrupt(tmp_path):
     """A Ctrl-C during a weakref callback ran the run on to its end."""
+    import signal
+
     app = _Interrupted(fname="periodic")
-    with pytest.raises(KeyboardInterrupt):
-        app.run(BASE[:-4] + ["--max-steps", "20", "--pfreq", "1", "-d", str(tmp_path)])
+    # Python's own SIGINT handler, as in a terminal: a process started in
+    # the background by a shell (as scripts/test.sh runs its test groups)
+    # inherits SIGINT ignored, and Python then installs no handler.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            app.run(BASE[:-4] + ["--max-steps", "20", "--pfreq", "1", "-d", str(tmp_path)])
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert app.solver.iteration in (1, 2)
     last = os.path.join(str(tmp_path), f"periodic_{app.solver.iteration}.hdf5")
     with open(tmp_path / "periodic.log") as fh:
@@ -457,5 +467,3 @@ def test_ctrl_c_stops_the_run_even_when_python_drops_the_keyboard_interrupt(tmp_
     assert f"interrupted (Ctrl-C) at iteration {app.solver.iteration}" in log
     assert f"the last complete output file is {last} (continue with --restart {last})" in log
     assert "psph: periodic, 64 particles (fluid: 64), " in log  # not "64 (fluid: 64) particles"
-    import signal
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -153,7 +153,10 @@ def test_gradient_correction_tolerance_keeps_the_plain_gradient():
     run([fluid], [Group([GradientCorrectionPreStep("fluid", ["fluid"])], real=False),
                   Group([GradientCorrection("fluid", ["fluid"], tol=0.0),
                          ContinuityEquationDeltaSPHPreStep("fluid", ["fluid"])])], 2, kernel)
-    np.testing.assert_array_equal(fluid.properties["gradrho"], plain)
+    # (to round-off: the two modules' loops differ, and the compiler may
+    # fuse their multiply-adds differently; a correction would move the
+    # gradient by far more)
+    np.testing.assert_allclose(fluid.properties["gradrho"], plain, rtol=1e-12, atol=1e-12)
 
 
 def test_kernel_correction_shepard_sum():
