@@ -178,6 +178,7 @@ def python_only(solver: Any, steps: int, rounds: int = 5) -> None:
     ae.nnps = _NoOps()
     # (no pass time to balance: the balancer would act on noise)
     solver.load_balancer.interval = 10 ** 9
+    solver.load_balancer.early_interval = 0  # (the early checks too)
     rows = []
     for _ in range(rounds):
         comm.barrier()

@@ -484,3 +484,111 @@ def test_a_repeated_refresh_checks_its_arrays_once():
     assert_all_ranks(comm, [] if kept <= 16 else [f"{kept} refresh layouts kept"],
                      "kept layouts")
     check(comm, pm, 2, props=("rho",))
+
+
+def test_skin_scan_gives_the_flags_of_the_motion_and_h_scans():
+    """One compiled pass over every array gives what motion_since and
+    finite_range give array by array: the largest move (the same sums, so
+    the same value), a coordinate outside the periodic box or an h that is
+    not finite as bad, and the largest h."""
+    from psph.base._motion import motion_since
+    from psph.base._scan import finite_range
+    from psph.parallel._skin import skin_scan
+
+    rng = np.random.default_rng(21)
+
+    def flags(arrays, periodic):
+        out = np.full(3, 7.0)
+        skin_scan([a[0] for a in arrays], [a[1] for a in arrays], [a[2] for a in arrays],
+                  np.array([a[3] for a in arrays], dtype=np.int64), periodic, out)
+        return out
+
+    def expected(arrays, periodic):
+        axes, plo, phi = periodic
+        bad, d2max, hmax = False, 0.0, -np.inf
+        for cur, ref, h, n in arrays:
+            if not n:
+                continue
+            d2, lo, hi = motion_since(cur, ref, n)
+            d2max = max(d2max, d2)
+            bad |= any(p and (lo[d] < plo[d] or hi[d] >= phi[d]) for d, p in enumerate(axes))
+            if h is not None:
+                finite, _, highs = finite_range([h], n)
+                bad |= not finite[0]
+                hmax = max(hmax, float(highs[0])) if finite[0] else hmax
+        return [1.0 if bad else 0.0, d2max ** 0.5, hmax]
+
+    for dim in (1, 2, 3):
+        periodic = ((True,) + (False,) * (dim - 1), [0.0] * dim, [1.0] * dim)
+        for sizes in ([7], [40, 0, 13], [1, 2, 3, 4]):
+            arrays = []
+            for m in sizes:
+                ref = [rng.random(m + 3) * 0.8 + 0.1 for _ in range(dim)]
+                cur = [r + 0.01 * rng.standard_normal(m + 3) for r in ref]
+                h = 0.05 + 0.01 * rng.random(m + 3)
+                arrays.append((cur, ref, h, m))
+            got, want = flags(arrays, periodic), expected(arrays, periodic)
+            assert got[0] == want[0] == 0.0 and got[1] == want[1]
+            assert got[2] == want[2] or (not sum(sizes) and got[2] == -np.inf)
+            # each kind of trouble at each place of the longest array, both
+            # in the two-at-a-time loop and the last particle
+            k = int(np.argmax(sizes))
+            cur, ref, h, m = arrays[k]
+            for i in (0, m - 2, m - 1):
+                for what in ("nan x", "below", "above", "nan h", "inf h", "moved"):
+                    c2, h2 = [c.copy() for c in cur], h.copy()
+                    if what == "nan x":
+                        c2[dim - 1][i] = np.nan
+                    elif what == "below":
+                        c2[0][i] = -1e-9
+                    elif what == "above":
+                        c2[0][i] = 1.0
+                    elif what == "nan h":
+                        h2[i] = np.nan
+                    elif what == "inf h":
+                        h2[i] = np.inf
+                    else:
+                        c2[dim - 1][i] += 0.5
+                    trial = list(arrays)
+                    trial[k] = (c2, ref, h2, m)
+                    got, want = flags(trial, periodic), expected(trial, periodic)
+                    assert got[0] == want[0] and got[1] == want[1], (dim, sizes, i, what)
+                    if not want[0]:
+                        assert got[2] == want[2]
+    # h may be missing; no arrays at all; beyond n nothing is read
+    cur, ref = [np.array([0.5, 0.5, np.nan])], [np.array([0.5, 0.25, 0.0])]
+    assert flags([(cur, ref, None, 2)], ((False,), [0.0], [1.0])).tolist() == [0.0, 0.25,
+                                                                                -np.inf]
+    assert flags([], ((False,), [0.0], [1.0])).tolist() == [0.0, 0.0, -np.inf]
+    with pytest.raises(ValueError, match="an array of 2 items for n = 3"):
+        flags([(cur, ref, np.zeros(2), 3)], ((False,), [0.0], [1.0]))
+    with pytest.raises(ValueError, match="array 0 has 1 coordinates"):
+        flags([(cur, ref, None, 2)], ((False, False), [0.0] * 2, [1.0] * 2))
+
+
+def test_refresh_plan_header_max_is_the_largest_of_every_ranks_header():
+    """The compiled header writer and the largest header, value by value,
+    as read_headers().max(axis=0) gives it (a NaN wins, as in numpy)."""
+    from psph.parallel._pack import header_max, put_header
+
+    starts = np.array([0, 40, 64], dtype=np.int64)
+    buf = np.zeros(100, dtype=np.uint8)
+    rows = np.array([[0.0, 2.5, -np.inf], [1.0, -3.0, 0.5], [0.0, 2.0, np.inf]])
+    for s, row in zip(starts, rows):
+        buf[s:s + 24] = row.view(np.uint8)
+    out = np.empty(3)
+    header_max(buf, starts, out)
+    assert out.tolist() == rows.max(axis=0).tolist()
+    rows[1, 1] = np.nan
+    buf[40:64] = rows[1].view(np.uint8)
+    header_max(buf, starts, out)
+    assert np.array_equal(out, rows.max(axis=0), equal_nan=True)
+    sendbuf = np.zeros(100, dtype=np.uint8)
+    put_header(sendbuf, starts, rows[0].view(np.uint8))
+    for s in starts:
+        assert np.array_equal(sendbuf[s:s + 24], rows[0].view(np.uint8))
+    assert not sendbuf[24:40].any()
+    with pytest.raises(IndexError, match="runs past the buffer"):
+        header_max(buf, np.array([80], dtype=np.int64), out)
+    with pytest.raises(IndexError, match="runs past the buffer"):
+        put_header(sendbuf, np.array([90], dtype=np.int64), rows[0].view(np.uint8))

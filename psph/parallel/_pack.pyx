@@ -10,6 +10,7 @@ that is dozens of small calls per step; here it is one call per side.
 cimport numpy as cnp
 from libc.stdint cimport int64_t, uint8_t
 from libc.string cimport memcpy
+from libc.math cimport INFINITY
 
 cnp.import_array()
 
@@ -114,3 +115,35 @@ def unpack_fields(list arrays, const int64_t[:, ::1] table, const uint8_t[::1] b
         dst = <char*> cnp.PyArray_DATA(arr)
         with nogil:
             memcpy(dst + (base + start) * width, &buf[0] + off, count * width)
+
+
+def put_header(uint8_t[::1] buf, const int64_t[::1] starts, const uint8_t[::1] raw):
+    """``raw`` into ``buf`` at every offset of ``starts`` (a refresh's header,
+    at the start of every rank's block)."""
+    cdef Py_ssize_t r, nb = raw.shape[0]
+    for r in range(starts.shape[0]):
+        if starts[r] < 0 or starts[r] + nb > buf.shape[0]:
+            raise IndexError("put_header: a header runs past the buffer")
+        if nb:
+            memcpy(&buf[0] + starts[r], &raw[0], nb)
+
+
+def header_max(const uint8_t[::1] buf, const int64_t[::1] starts, double[::1] out):
+    """The largest of the headers of float64 at every offset of ``starts`` in
+    ``buf``, value by value, into ``out`` (its length is the header's; a NaN
+    anywhere makes that value NaN, as numpy's ``max`` does)."""
+    cdef Py_ssize_t r, k, m = out.shape[0]
+    cdef double v, best
+    cdef const uint8_t* p
+    for r in range(starts.shape[0]):
+        if starts[r] < 0 or starts[r] + 8 * m > buf.shape[0]:
+            raise IndexError("header_max: a header runs past the buffer")
+    for k in range(m):
+        best = -INFINITY
+        for r in range(starts.shape[0]):
+            memcpy(&v, &buf[0] + starts[r] + 8 * k, 8)
+            if v > best or v != v:
+                best = v
+            if best != best:
+                break
+        out[k] = best

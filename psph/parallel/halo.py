@@ -287,9 +287,10 @@ class HaloExchange:
         Collective: every rank passes the same arrays and properties and as
         many flags. A rank whose patterns are out of date passes ``send=False``:
         it sends its flags and the bytes the others expect, unfilled (they
-        must then not unpack, but build the halos anew). Returns every rank's
-        flags (one row per rank) and the plan, whose ``unpack()`` writes the
-        values received into the copies.
+        must then not unpack, but build the halos anew). Returns the largest
+        of every rank's flags, value by value (the same on every rank), and
+        the plan, whose ``unpack()`` writes the values received into the
+        copies (and ``read_headers()`` gives every rank's flags).
         """
         flags = np.ascontiguousarray(flags, dtype=np.float64)
         if send:
@@ -302,7 +303,7 @@ class HaloExchange:
         plan.write_header(flags)
         self.comm.alltoallv_bytes(plan.sendbuf, plan.send_layout, plan.recvbuf,
                                   plan.recv_layout)
-        return plan.read_headers(), plan
+        return plan.header_max(), plan
 
     def _current_plan(self, items: Sequence[tuple[ParticleArray, Sequence[str]]],
                       header_bytes: int) -> RefreshPlan:

@@ -19,10 +19,9 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from psph.base._motion import motion_since
-from psph.base._scan import finite_range
 from psph.base.particle_array import Ghost, ParticleArray, Remote
 
+from ._skin import skin_scan
 from .communicator import Communicator, get_communicator, install_parallel_reducer
 from .decomposition import Decomposition, recursive_coordinate_bisection
 from .halo import HaloExchange
@@ -97,6 +96,10 @@ class ParallelManager:
         self.dim = int(dim)
         self.periodicity = periodicity(domain, self.dim)
         self._periodic_axes = np.flatnonzero(self.periodicity.periodic)
+        #: (periodic flag per axis, the box's bounds) for the skin's test
+        self._periodic_box = (tuple(bool(p) for p in self.periodicity.periodic),
+                              [float(v) for v in self.periodicity.lo],
+                              [float(v) for v in self.periodicity.hi])
         if not radius_scale > 0:
             raise ValueError(f"ParallelManager: radius_scale must be positive, "
                              f"got {radius_scale!r}")
@@ -330,47 +333,46 @@ class ParallelManager:
         """This rank's part of the halo skin's test: ``[bad, largest move since
         the build, largest h]`` (bad is 1 when this rank needs new halos
         whatever the others say) and whether its patterns still fit its
-        particles (counts and order unchanged), so that it can pack a refresh."""
+        particles (counts and order unchanged), so that it can pack a refresh.
+        One compiled pass over each array's coordinates and h
+        (:func:`psph.parallel._skin.skin_scan`)."""
         built = self._built
         assert built is not None
-        ok = fits = True
-        d2max, hmax = 0.0, -np.inf
-        per = self.periodicity
-        periodic_axes = self._periodic_axes
+        fits = True
+        axes = AXES[:self.dim]
+        cur, ref, hs, ns = [], [], [], []
         for pa in self._ordered():
-            pat = self.halo.patterns.get(pa.name)
-            ref = built["pos"].get(pa.name)
+            r = built["pos"].get(pa.name)
             n = pa.num_real_particles
-            if pat is None or ref is None or ref[0].shape[0] != n or \
+            if r is None or r[0].shape[0] != n or \
                     not self.halo.pattern_is_current(pa):  # counts and order unchanged
-                ok = fits = False
+                fits = False
                 continue
-            if n:
-                d2, lo, hi = motion_since([pa.properties[ax] for ax in AXES[:self.dim]],
-                                          ref, n)
-                d2max = max(d2max, d2)
-                for axis in periodic_axes:
-                    if lo[axis] < per.lo[axis] or hi[axis] >= per.hi[axis]:
-                        ok = False  # crossed a periodic boundary: wrap and rebuild
-                h = pa.properties.get("h")
-                if h is not None:
-                    finite, _, highs = finite_range([h], n)
-                    if not finite[0]:
-                        ok = False  # (a NaN would drop out of the maximum)
-                    else:
-                        hmax = max(hmax, float(highs[0]))
-        return np.array([0.0 if ok else 1.0, math.sqrt(d2max), hmax]), fits
+            props = pa.properties
+            cur.append([props[ax] for ax in axes])
+            ref.append(r)
+            h = props.get("h")
+            if h is not None and h.dtype != np.float64:
+                h = np.ascontiguousarray(h[:n], dtype=np.float64)
+            hs.append(h)
+            ns.append(n)
+        flags = np.empty(3)
+        skin_scan(cur, ref, hs, np.array(ns, dtype=np.int64), self._periodic_box, flags)
+        if not fits:
+            flags[0] = 1.0
+        return flags, fits
 
-    def _skin_holds(self, flags: np.ndarray) -> bool:
+    def _skin_holds(self, flags: Sequence[float] | np.ndarray) -> bool:
         """Whether the halos built last still hold every neighbour, from the
         largest flags of all ranks (see :meth:`_skin_flags`): no particle has
         moved more than half the skin since the build and the interaction
         radius has not grown past what the skin allows."""
         assert self._built is not None
-        if flags[0] > 0 or not np.isfinite(flags[1]):
+        bad, moved, hmax = (float(v) for v in flags)
+        if bad > 0 or not math.isfinite(moved):
             return False
-        radius = self.radius_scale * flags[2] if np.isfinite(flags[2]) else 0.0
-        return bool(radius + 2.0 * flags[1] <= self._built["radius"])
+        radius = self.radius_scale * hmax if math.isfinite(hmax) else 0.0
+        return bool(radius + 2.0 * moved <= self._built["radius"])
 
     def _halo_reusable(self) -> bool:
         """True when the halos built last still hold every neighbour
@@ -401,8 +403,8 @@ class ParallelManager:
             return True
         flags, fits = self._skin_flags()
         t0 = time.perf_counter()
-        every, plan = self.halo.refresh_with_flags(self._refresh_items(), flags, send=fits)
-        keep = self._skin_holds(every.max(axis=0))
+        largest, plan = self.halo.refresh_with_flags(self._refresh_items(), flags, send=fits)
+        keep = self._skin_holds(largest)
         if keep:
             plan.unpack()
         self.timers["refresh"] += time.perf_counter() - t0

@@ -28,7 +28,7 @@ import numpy as np
 
 from psph.base.particle_array import BOOKKEEPING, ParticleArray
 
-from ._pack import pack_fields, unpack_fields
+from ._pack import header_max, pack_fields, put_header, unpack_fields
 from .migration import AXES
 
 
@@ -84,7 +84,8 @@ class RefreshPlan:
         # table row per block (see psph.parallel._pack).
         send_rows: list[list[list[int]]] = [[] for _ in self.items]
         recv_rows: list[list[list[int]]] = [[] for _ in self.items]
-        self.send_displ, self.recv_displ = send_displ, recv_displ
+        self.send_displ = np.ascontiguousarray(send_displ, dtype=np.int64)
+        self.recv_displ = np.ascontiguousarray(recv_displ, dtype=np.int64)
         send_pos = send_displ + self.header_bytes
         recv_pos = recv_displ + self.header_bytes
         for q in range(nranks):
@@ -126,8 +127,7 @@ class RefreshPlan:
         if raw.size != self.header_bytes:
             raise ValueError(f"RefreshPlan: a header of {raw.size} bytes for a layout of "
                              f"{self.header_bytes}")
-        for start in self.send_displ.tolist():
-            self.sendbuf[start:start + raw.size] = raw
+        put_header(self.sendbuf, self.send_displ, raw)
 
     def read_headers(self, dtype: Any = np.float64) -> np.ndarray:
         """The header every rank sent this one, one row per rank."""
@@ -135,6 +135,16 @@ class RefreshPlan:
         rows = [self.recvbuf[start:start + hb] for start in self.recv_displ.tolist()]
         return np.frombuffer(b"".join(r.tobytes() for r in rows), dtype=dtype).reshape(
             self.nranks, -1)
+
+    def header_max(self) -> np.ndarray:
+        """The largest of the float64 headers every rank sent this one, value by
+        value (``read_headers().max(axis=0)``, in one compiled call)."""
+        if self.header_bytes % 8:
+            raise ValueError(f"RefreshPlan: a header of {self.header_bytes} bytes is no "
+                             "whole number of float64")
+        out = np.empty(self.header_bytes // 8)
+        header_max(self.recvbuf, self.recv_displ, out)
+        return out
 
     def unpack(self) -> None:
         """The received values into the copies' slots."""
