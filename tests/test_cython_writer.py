@@ -310,9 +310,8 @@ def test_a_binned_destination_is_walked_cell_by_cell():
 def test_the_module_declares_no_typed_memoryview(openmp):
     """One typed memoryview anywhere in the module makes Cython add its whole
     memoryview machinery: it doubled the dam break's C code (0.9 to 1.8 MB)
-    and its first start (3.0 to 4.7 s). Pointers come from ``_addr``, and
-    the helpers (``_copies_before``) work with numpy, whose result is checked
-    here too."""
+    and its first start (3.0 to 4.7 s). Pointers come from ``_addr``, the
+    helpers' (``_copies_before``) too."""
     from psph.sph.basic_equations import ContinuityEquation
     src = source([Group([ContinuityEquation("fluid", ["fluid", "solid"])])], dim=2,
                  openmp=openmp)

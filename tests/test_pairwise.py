@@ -137,6 +137,24 @@ def test_an_array_without_copies_takes_the_walk_without_halo_branches(both_ways)
         assert_close(out[True].properties[prop], ref[prop], f"fluid.{prop}")
 
 
+def test_copies_before_counts_the_copies_in_one_compiled_pass(both_ways):
+    """``pc``, the copies before each place of the cells' list, taken again at
+    every neighbour rebuild of a run with copies: a loop through pointers
+    (numpy's compare and cumsum made a temporary and two passes), with the
+    counts numpy gives, for no, some and only copies, and an empty list."""
+    ae = both_ways[0][True][1]
+    start = ae.source.index("def _copies_before")
+    body = ae.source[start:ae.source.index("\n\n", start)]
+    assert "numpy.cumsum" not in body and "for k in range(n):" in body
+    rng = np.random.default_rng(5)
+    for n, nloc in ((0, 3), (1, 0), (1, 1), (1000, 700), (1000, 0), (1000, 1000)):
+        cp = rng.permutation(n).astype(np.int64)
+        want = np.concatenate([[0], np.cumsum(cp >= nloc)])
+        np.testing.assert_array_equal(ae.module._copies_before(cp, nloc), want)
+    with pytest.raises(TypeError, match="nnps.cell_particles"):
+        ae.module._copies_before(np.arange(4, dtype=np.int32), 2)
+
+
 def test_runs_without_copies_walk_as_in_a_serial_run(both_ways):
     """With halo copies, a run of candidates that holds none (found from
     ``pc``, the copies before each place of the cells' list) is walked with

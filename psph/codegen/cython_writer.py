@@ -214,10 +214,18 @@ class CythonWriter:
                 "    return a.__array_interface__['data'][0]", "",
                 "def _copies_before(cp, long nloc):",
                 "    # pc[k]: the entries of cp[0:k] that are copies (index >= nloc);",
-                "    # numpy, not a typed memoryview (see above: it would double the C)",
+                "    # one pass through pointers, not a typed memoryview (see above: it",
+                "    # would double the C), nor numpy's compare and cumsum (two passes",
+                "    # and a temporary: some 30 us a rebuild at 12,000 particles)",
                 "    import numpy",
-                "    pc = numpy.zeros(len(cp) + 1, dtype=numpy.int64)",
-                "    numpy.cumsum(numpy.asarray(cp) >= nloc, dtype=numpy.int64, out=pc[1:])",
+                "    cdef long k, c = 0, n = len(cp)",
+                "    pc = numpy.empty(n + 1, dtype=numpy.int64)",
+                f"    cdef long* dst = {_ptr('long', 'pc', 'copies before')}",
+                f"    cdef long* src = {_ptr('long', 'cp', 'nnps.cell_particles')}",
+                "    dst[0] = 0",
+                "    for k in range(n):",
+                "        c += src[k] >= nloc",
+                "        dst[k + 1] = c",
                 "    return pc", ""]
 
     def runner(self) -> list[str]:
