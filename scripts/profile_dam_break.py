@@ -325,8 +325,6 @@ def main() -> None:
     rows.append({"phase": "rest of the step loop (Python)", "us_per_step": 1e6 * rest,
                  "calls_per_step": 0, "share": rest / timed_wall})
 
-    nb = neighbour_loops(ae)
-    nbytes = pass_bytes(ae.plan, ae.arrays)
     if comm.size > 1:
         print_ranks(comm, rows, {
             "untimed step (wall)": 1e6 * plain_wall, "untimed step (CPU)": 1e6 * plain_cpu,
@@ -344,6 +342,10 @@ def main() -> None:
            f"{args.warmup}, {args.clock} clock, us per step")
         return
 
+    # (serial only: on more ranks the last step may have rebuilt the halos
+    # after the search was binned)
+    nb = neighbour_loops(ae)
+    nbytes = pass_bytes(ae.plan, ae.arrays)
     print(f"{cls.__name__} dx={args.dx}: {n_particles} particles, "
           f"{steps} steps after {args.warmup}")
     print(f"untimed step: {1e3 * plain_wall:.3f} ms wall, {1e3 * plain_cpu:.3f} ms CPU; "
