@@ -638,6 +638,27 @@ def test_pysph_solver_setters_and_set_args(tmp_path, caplog):
         s.load_output("?")
     with pytest.raises(NotImplementedError, match="append_particle_arrrays"):
         s.append_particle_arrrays([])
+
+
+def test_a_pysph_setter_and_its_option_give_the_same_reason(caplog, monkeypatch):
+    """A PySPH setter that changes nothing says why in the words of the
+    command-line option that asks for the same (one text for both)."""
+    from psph.solver.solver import Solver
+    from psph.sph.integrator import PECIntegrator
+    from psph.sph.integrator_step import WCSPHStep
+
+    reasons = {flags[-1]: why for flags, _, why in ACCEPTED_OPTIONS}
+    monkeypatch.setattr(logging.getLogger("psph"), "propagate", True)  # (a run turns it off)
+    s = Solver(dim=2, integrator=PECIntegrator(fluid=WCSPHStep()))
+    for call, option in ((lambda: s.set_output_only_real(False), "--output-dump-remote"),
+                         (lambda: s.set_parallel_output_mode("distributed"),
+                          "--parallel-output-mode"),
+                         (lambda: s.set_output_printing_level(True), "--detailed-output")):
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="psph"):
+            call()
+        said = [m for m in caplog.messages if "changes nothing" in m]
+        assert said and said[0].endswith(f" changes nothing: {reasons[option]}"), (option, said)
     s.barrier()
 
 

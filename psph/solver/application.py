@@ -61,7 +61,7 @@ from ..base.particle_array import ParticleArray
 from ..parallel.communicator import Communicator, SerialCommunicator, get_communicator
 from . import io
 from .share import Share
-from .solver import Solver
+from .solver import OUTPUT_SETTINGS_WITHOUT_EFFECT, Solver
 
 if TYPE_CHECKING:
     from ..parallel.manager import ParallelManager
@@ -87,9 +87,9 @@ NNPS_NAMES = ["box", "ll", "sh", "esh", "ci", "sfc", "comp_tree", "strat_hash",
 #: (flags, argparse keywords, the reason said when the option is given).
 ACCEPTED_OPTIONS: list[tuple[tuple[str, ...], dict[str, Any], str]] = [
     (("--detailed-output",), {"action": "store_true"},
-     "psph's output files always hold every property (every file restarts)"),
+     OUTPUT_SETTINGS_WITHOUT_EFFECT["detailed_output"]),
     (("--output-dump-remote",), {"action": "store_true"},
-     "psph writes each particle once, from its owner rank"),
+     OUTPUT_SETTINGS_WITHOUT_EFFECT["output_dump_remote"]),
     (("--omp-schedule",), {"default": None}, "psph's OpenMP loops use a guided schedule"),
     (("--opencl",), {"action": "store_true"}, "psph has no OpenCL backend"),
     (("--cuda",), {"action": "store_true"}, "psph has no CUDA backend"),
@@ -129,7 +129,7 @@ ACCEPTED_OPTIONS: list[tuple[tuple[str, ...], dict[str, Any], str]] = [
     (("--parallel-scale-factor",), {"type": float, "default": None},
      "psph's halo is the kernel's radius plus --halo-skin"),
     (("--parallel-output-mode",), {"choices": ["collected", "distributed"], "default": None},
-     "psph writes one file per output time whatever the rank count"),
+     OUTPUT_SETTINGS_WITHOUT_EFFECT["parallel_output_mode"]),
     (("--interactive",), {"action": "store_true"}, "psph has no solver interfaces"),
     (("--xml-rpc",), {"default": None}, "psph has no solver interfaces"),
     (("--multiproc",), {"default": None}, "psph has no solver interfaces"),

@@ -86,14 +86,25 @@ class SimulationError(RuntimeError):
 
 
 
-def _say_output_is_real_only(call: str) -> None:
-    """PySPH's request to write other ranks' copies and ghosts too: psph's
-    output files are restart files, which hold the real particles only, so
-    the request changes nothing and says so (as ``--output-dump-remote``
-    does)."""
-    logger.info("psph: %s changes nothing: every psph output file is a restart file, "
-                "which holds the real particles only (periodic ghosts and other ranks' "
-                "copies are made again when the run continues)", call)
+#: Why PySPH's output settings change nothing in psph: the one text of each,
+#: said by the Solver's setters and by the command-line options that ask for
+#: the same (:data:`psph.solver.application.ACCEPTED_OPTIONS`).
+OUTPUT_SETTINGS_WITHOUT_EFFECT = {
+    "detailed_output": "psph's output files always hold every property (every file "
+                       "restarts)",
+    "output_dump_remote": "every psph output file is a restart file: it holds each real "
+                          "particle once, written by the rank that owns it (other ranks' "
+                          "copies and periodic ghosts are made again when the run continues)",
+    "parallel_output_mode": "psph writes one file per output time whatever the rank count "
+                            "(each rank writes its own rows into it)",
+}
+
+
+def _say_no_effect(call: str, setting: str) -> None:
+    """Say that PySPH's ``call`` changes nothing, and why
+    (:data:`OUTPUT_SETTINGS_WITHOUT_EFFECT`)."""
+    logger.info("psph: %s changes nothing: %s", call, OUTPUT_SETTINGS_WITHOUT_EFFECT[setting])
+
 
 class SolverSettingsError(ValueError):
     """A time step, final time, CFL number or output frequency that cannot run."""
@@ -210,7 +221,7 @@ class Solver:
         # Output holds the real particles only (PySPH's default): every psph
         # output file restarts the run, and a restart file has no copies.
         if not kwargs.get("output_only_real", True):
-            _say_output_is_real_only("Solver(output_only_real=False)")
+            _say_no_effect("Solver(output_only_real=False)", "output_dump_remote")
         self.output_only_real = True
         #: every this many steps, reorder particles in space-filling order
         #: (serial runs; 0 never)
@@ -321,7 +332,7 @@ class Solver:
         """PySPH's switch for writing copies and ghosts: psph's output is
         always the real particles (every file restarts the run)."""
         if not output_only_real:
-            _say_output_is_real_only("Solver.set_output_only_real(False)")
+            _say_no_effect("Solver.set_output_only_real(False)", "output_dump_remote")
 
     def set_compress_output(self, compress: bool) -> None:
         """Gzip the datasets of the output files (PySPH's; also ``-z``)."""
@@ -334,17 +345,14 @@ class Solver:
             raise ValueError(f"Solver.set_parallel_output_mode: mode is 'collected' or "
                              f"'distributed', got {mode!r}")
         if mode == "distributed":
-            logger.info("psph: Solver.set_parallel_output_mode('distributed') changes "
-                        "nothing: psph writes one file per output for all ranks (each "
-                        "rank writes its own rows into it)")
+            _say_no_effect("Solver.set_parallel_output_mode('distributed')",
+                           "parallel_output_mode")
 
     def set_output_printing_level(self, detailed_output: bool) -> None:
         """PySPH's detailed output (every property): psph's files hold every
         property a restart needs and those the arrays' output lists name."""
         if detailed_output:
-            logger.info("psph: Solver.set_output_printing_level(True) changes nothing: "
-                        "psph's output files hold what a restart needs and the arrays' "
-                        "output properties (add more with pa.add_output_arrays)")
+            _say_no_effect("Solver.set_output_printing_level(True)", "detailed_output")
 
     def set_arrays_to_print(self, array_names: Sequence[str] | None = None) -> None:
         """PySPH's choice of the arrays written: psph's output files are
