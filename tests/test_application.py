@@ -535,6 +535,8 @@ def test_ctrl_c_stops_the_run_even_when_python_drops_the_keyboard_interrupt(tmp_
     assert f"interrupted (Ctrl-C) at iteration {app.solver.iteration}" in log
     assert f"the last complete output file is {last} (continue with --restart {last})" in log
     assert "psph: periodic, 64 particles (fluid: 64), " in log  # not "64 (fluid: 64) particles"
+    # each line names psph once: "INFO psph: ...", never "INFO psph: psph: ..."
+    assert " INFO psph: periodic, 64" in log and "psph: psph:" not in log
 
 
 _INTERRUPTED_SCRIPT = """

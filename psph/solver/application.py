@@ -739,8 +739,9 @@ class Application:
             fh = logging.FileHandler(o.logfile or os.path.join(self.output_dir,
                                                                f"{self.fname}.log"), mode="a")
             fh.setLevel(logging.DEBUG)
-            fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: "
-                                              "%(message)s"))
+            # (psph's messages name psph themselves, "psph: ...", as the
+            # console shows them: the logger's name again would double it)
+            fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
             fh._psph = True  # type: ignore[attr-defined]
             root.addHandler(fh)
         root.propagate = False
