@@ -556,19 +556,26 @@ class CtrlC(Tool):
 
 class App(PeriodicShear):
     def create_tools(self):
-        return [CtrlC()]
+        return [CtrlC()] if {where!r} == "step" else []
+
+    def post_process(self, info_fname):
+        raise KeyboardInterrupt
 
 if {where!r} == "compile":
     compiler._build = interrupted
-App(fname="periodic").run(sys.argv[1:])
+app = App(fname="periodic")
+app.run(sys.argv[1:])
+app.post_process(app.info_filename)  # as a ported PySPH script does
 """
 
 
-@pytest.mark.parametrize("where", ["compile", "step"])
+@pytest.mark.parametrize("where", ["compile", "step", "post_process"])
 def test_ctrl_c_ends_a_serial_run_with_one_line_and_no_traceback(tmp_path, where):
     """Ctrl-C during the first compile printed a KeyboardInterrupt traceback
-    (and one in the time loop printed one after psph's line); now one line
-    says what was interrupted, and the exit status is SIGINT's."""
+    (and one in the time loop printed one after psph's line, and one in the
+    post_process a ported PySPH script calls after the run its traceback
+    only); now one line says what was interrupted, and the exit status is
+    SIGINT's."""
     import signal
     import subprocess
     import sys
@@ -588,6 +595,10 @@ def test_ctrl_c_ends_a_serial_run_with_one_line_and_no_traceback(tmp_path, where
         assert ("psph: interrupted (Ctrl-C) while compiling the equations; no half-built "
                 "module is kept (the next run compiles them again); no output file was "
                 "written") in said
+    elif where == "post_process":
+        assert said.strip().splitlines()[-1] == (
+            "psph: interrupted (Ctrl-C) while post-processing; the output files it reads "
+            "are unchanged"), said
     else:
         last = tmp_path / "out" / "periodic_2.hdf5"
         assert "psph: interrupted (Ctrl-C) at iteration 2, t = " in said

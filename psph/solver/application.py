@@ -42,6 +42,7 @@ import faulthandler
 import fnmatch
 import functools
 import glob
+import inspect
 import json
 import logging
 import math
@@ -328,6 +329,16 @@ class Application:
         The psph communicator to run on (:mod:`psph.parallel.communicator`);
         by default every rank of the job.
     """
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        # A ported PySPH script calls post_process itself, after run(): Ctrl-C
+        # there ends with one line too, and sys.exit on one rank ends the job.
+        method = cls.__dict__.get("post_process")
+        if inspect.isfunction(method) and not getattr(method, "_psph_guarded", False):
+            guarded = _end_job_on_exit(method)
+            guarded._psph_guarded = True  # type: ignore[attr-defined]
+            cls.post_process = guarded  # type: ignore[method-assign]
 
     def __init__(self, fname: str | None = None, output_dir: str | None = None,
                  domain: Any = None, comm: Any = None) -> None:
