@@ -79,3 +79,38 @@ def test_plot_colours_by_a_property_and_names_a_missing_one(run_dir, tmp_path, c
     assert main(["plot", str(run_dir / "patch_10.hdf5"), "--prop", "rhoo"]) == 1
     err = capsys.readouterr().err
     assert "has the property 'rhoo' (they have: " in err and "rho," in err
+
+
+def test_an_unreadable_file_is_said_so_and_a_bug_keeps_its_traceback(run_dir, capsys,
+                                                                      monkeypatch):
+    """A file the user may not read is a permission error naming it (it was
+    "truncated or corrupted?"); an error that is not about a file is the
+    command's own bug and keeps its traceback (a KeyError was one line
+    naming no file)."""
+    from psph.solver.io import reader
+
+    path = str(run_dir / "patch_10.hdf5")
+    monkeypatch.setattr(reader.os, "access", lambda p, mode: p != path)  # (tests run as root)
+    assert main(["view", path]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("psph view: ") and path in err and "permission denied" in err
+    assert "corrupted" not in err and "not an HDF5" not in err
+    monkeypatch.undo()
+
+    def broken(*args, **kwargs):
+        raise KeyError("solver_data")
+
+    monkeypatch.setattr(io, "load", broken)
+    with pytest.raises(KeyError, match="solver_data"):
+        main(["view", path])
+
+
+def test_plot_by_a_vector_property_says_so(tmp_path, capsys):
+    fluid = get_particle_array(name="fluid", x=np.arange(4.0), y=np.zeros(4), h=1.0, m=1.0)
+    fluid.add_property("moment", stride=4)
+    io.dump(str(tmp_path / "v_0.hdf5"), [fluid], {"t": 0.0, "dt": 0.1, "iteration": 0},
+            detailed_output=True)
+    assert main(["plot", str(tmp_path / "v_0.hdf5"), "--prop", "moment",
+                 "-o", str(tmp_path / "v.png")]) == 1
+    err = capsys.readouterr().err
+    assert "'moment'" in err and "v_0.hdf5" in err and "several values per particle" in err

@@ -64,6 +64,13 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         print(f"psph plot: no array of {args.file!r} has the property {args.prop!r} "
               f"(they have: {', '.join(have)})", file=sys.stderr)
         return 1
+    vector = sorted(pa.name for pa in data["arrays"].values()
+                    if args.prop in pa.properties and pa.stride.get(args.prop, 1) != 1)
+    if args.prop and vector:
+        print(f"psph plot: the property {args.prop!r} of {args.file!r} has several values "
+              f"per particle (array {vector[0]!r}): colour by a scalar property",
+              file=sys.stderr)
+        return 1
     fig, ax = plt.subplots(figsize=(6, 5))
     sc = None
     for name, pa in data["arrays"].items():
@@ -86,7 +93,11 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 def _cmd_xdmf(args: argparse.Namespace) -> int:
     from ..solver import io
-    files = io.get_files(args.directory, args.fname)
+    try:
+        files = io.get_files(args.directory, args.fname)
+    except ValueError as exc:  # several runs in the directory: --fname chooses
+        print(f"psph dump-xdmf: {exc}", file=sys.stderr)
+        return 1
     if not files:
         print(f"psph dump-xdmf: no output files in {args.directory!r}", file=sys.stderr)
         return 1
@@ -155,15 +166,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
     if args.command == "run":
         return int(args.func(args) or 0)  # the script's own errors are its own
+    from ..solver.io import OutputFileError
     try:
         return int(args.func(args) or 0)
-    except (OSError, ValueError, KeyError) as exc:
-        # A missing, damaged or foreign file: the message names it; no
-        # traceback, unless asked for (a bug in the command itself shows
-        # up the same way).
+    except (OSError, OutputFileError) as exc:
+        # A missing, unreadable, damaged or foreign file (or one that cannot
+        # be written): one line that names it, unless the traceback is
+        # asked for. Any other error is a bug of the command: its traceback.
         if args.traceback:
             raise
-        print(f"psph {args.command}: {exc} (psph --traceback {args.command} ... shows "
+        said = str(exc)
+        named = [f for f in (getattr(exc, "filename", None), getattr(args, "file", None),
+                             getattr(args, "directory", None)) if f]
+        if named and not any(os.fspath(f) in said for f in named):
+            said = f"{os.fspath(named[0])!r}: {said}"
+        print(f"psph {args.command}: {said} (psph --traceback {args.command} ... shows "
               f"where)", file=sys.stderr)
         return 1
 

@@ -10,6 +10,7 @@ ranks reads every row once, and no rank more than its share.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 from typing import Any, Callable, Sequence
@@ -40,6 +41,10 @@ def _open_output(path: str, allow_pysph: bool = False) -> h5py.File:
     if os.path.isdir(path):
         raise OutputFileError(f"{path!r} is a directory, not a psph output file"
                               + _newest_output_hint(path))
+    if not os.access(path, os.R_OK):
+        # (libhdf5 would call it "not HDF5" or "truncated or corrupted")
+        raise PermissionError(errno.EACCES, "psph output file cannot be read: permission "
+                              "denied", path)
     if not h5py.is_hdf5(path):
         raise OutputFileError(f"{path!r} is not an HDF5 file, so not a psph output file")
     try:
@@ -219,7 +224,7 @@ def _read_file(filename: str | os.PathLike,
             out = _read_header(f, path)
             out["arrays"] = {name: read(_array_group(group, name, path), path)
                              for name, group in f["particles"].items()}
-    except (OutputFileError, FileNotFoundError):
+    except (OutputFileError, FileNotFoundError, PermissionError):
         raise
     except (OSError, RuntimeError, KeyError) as exc:
         # HDF5's own errors on a damaged file (a header or attribute that does

@@ -10,6 +10,7 @@ import h5py
 import numpy as np
 
 from .atomic import _atomic_write
+from .layout import OutputFileError
 from .reader import file_info
 from .series import get_files
 from .slabs import buffer_stats, check_buffer_bytes, chunk_rows
@@ -102,15 +103,15 @@ def _relative(path: str, start: str) -> str:
 
 def _coordinates(name: str, props: dict[str, Any], where: str) -> list[str]:
     """The coordinate properties of an array (x, y and z if it has z), or a
-    ValueError naming the array and the file."""
+    :class:`OutputFileError` naming the array and the file."""
     if "x" not in props or "y" not in props:
-        raise ValueError(f"write_xdmf: {where}, particle array {name!r} has no x and y "
-                         "properties to place its particles")
+        raise OutputFileError(f"write_xdmf: {where}, particle array {name!r} has no x and "
+                              "y properties to place its particles")
     coords = ["x", "y", "z"] if "z" in props else ["x", "y"]
     bad = [c for c in coords if props[c][0] != 1 or props[c][1] not in _XDMF_NUMBER]
     if bad:
-        raise ValueError(f"write_xdmf: {where}, particle array {name!r}: coordinates {bad} "
-                         "must be scalar numbers")
+        raise OutputFileError(f"write_xdmf: {where}, particle array {name!r}: coordinates "
+                              f"{bad} must be scalar numbers")
     return coords
 
 
