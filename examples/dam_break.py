@@ -553,7 +553,8 @@ class DamBreak2D(Scene):
                 f"delta={summary['delta']:g} wall={summary['wall']} t={summary['t']:.4g}: "
                 f"front RMS from K&O "
                 f"{rms:.3f} (max {summary['front_max_dev']:.3f}), outside tank {outside}, "
-                f"wall={summary['wall_time'] or 0:.1f}s steps={summary['steps']} "
+                f"wall={summary['wall_time'] or 0:.1f}s{self.wall_note(info=info, spec='.1f')} "
+                f"steps={summary['steps']} "
                 f"ranks={summary['nprocs']}")
         self.report(summary, line)
         if not self.options.no_plot:

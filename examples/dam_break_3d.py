@@ -1054,7 +1054,8 @@ class DamBreak3D(Scene):
                 f"H2 RMS {figure(g['H2_rms'], '.4f', unit=' m')}, "
                 f"H3 RMS {figure(g['H3_rms'], '.4f', unit=' m')}, outside {info['outside_tank']}, "
                 f"over {info['over_wall']}, left {info['left_domain']}, "
-                f"wall={info['wall_time']:.1f}s steps={info['steps']} ranks={info['nprocs']}")
+                f"wall={info['wall_time']:.1f}s{self.wall_note(spec='.1f')} steps={info['steps']} "
+                f"ranks={info['nprocs']}")
         self.report(info, line)
         if not self.options.no_plot and writes:
             self._plot(series)

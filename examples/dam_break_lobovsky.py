@@ -490,7 +490,8 @@ class DamBreakLobovsky(Scene):
                 f"band [{p1['band'][0]:.2f}, {p1['band'][1]:.2f}]), P1 plateau "
                 f"{figure(p1['plateau_err'], '+.1f', 100)} %, front "
                 f"{figure(info['front_max_dev'], '+.3f')} H, "
-                f"outside {info['outside_tank']}, wall={info['wall_time']:.1f}s "
+                f"outside {info['outside_tank']}, "
+                f"wall={info['wall_time']:.1f}s{self.wall_note(spec='.1f')} "
                 f"steps={info['steps']} ranks={info['nprocs']}")
         self.report(info, line)
         if not self.options.no_plot:

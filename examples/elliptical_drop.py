@@ -309,7 +309,7 @@ class EllipticalDrop(Scene):
                 f"b_tip={info['b_tip']:.5f} ({info['err_tip_pct']:+.3f}%) "
                 f"b_moment={info['b_moment']:.5f} ({info['err_moment_pct']:+.3f}%) "
                 f"p_rms_err={info['p_rms_err_pct']:.1f}% of p_c "
-                f"wall={info['wall_time']:.2f}s total={info['total_time']:.2f}s "
+                f"wall={info['wall_time']:.2f}s{self.wall_note()} total={info['total_time']:.2f}s "
                 f"steps={info['steps']}")
         self.report(info, line)
         hist = np.array(self.history)

@@ -477,7 +477,7 @@ class HydrostaticTank(Scene):
                 f"wall_p_rms={f['wall_p_rms_pct']:.3f}% wall_p_max={f['wall_p_max_pct']:.3f}% "
                 f"(of rho0 g H) vmax={f['vmax_rel']:.2e} sqrt(gH) "
                 f"level={f['level']:.4f} ({f['level_err_pct']:+.2f}%) "
-                f"outside={info['max_outside']} wall={info['wall_time']:.2f}s "
+                f"outside={info['max_outside']} wall={info['wall_time']:.2f}s{self.wall_note()} "
                 f"total={info['total_time']:.2f}s steps={info['steps']}")
         self.report(info, line)
         hist = np.array(self.history)

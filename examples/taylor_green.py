@@ -393,7 +393,8 @@ class TaylorGreen(Scene):
                 f"dt={info['dt']:.4g} t={info['t']:.4g}: L1={info['l1']:.3e} "
                 f"L1vec/max={info['l1_vec_max']:.3e} decay_rate={info['decay_rate']:.5f} "
                 f"(exact {info['decay_rate_exact']:.5f}, error "
-                f"{info['decay_rate_error_pct']:+.3f}%) run={info['wall_time']:.2f}s "
+                f"{info['decay_rate_error_pct']:+.3f}%) "
+                f"run={info['wall_time']:.2f}s{self.wall_note()} "
                 f"total={info['total_time']:.2f}s cpu={info['cpu_time']:.2f}s "
                 f"particles={info['particles']} steps={info['steps']}")
         self.report(info, line)

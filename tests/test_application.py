@@ -241,6 +241,38 @@ def test_restart_does_not_create_the_scene(tmp_path):
         assert (_final_state(again)[prop] == want).all(), prop
 
 
+def test_a_restarted_run_reports_its_part_and_the_whole_wall_time(tmp_path, caplog,
+                                                                   monkeypatch):
+    """The wall time of a restarted run is the restarted part's: its summary
+    says so and gives the whole run's too (the earlier part's, which every
+    output file records, plus this one's); the info file has both."""
+    from psph.solver.io import load
+    from psph.solver.scene import Scene
+
+    PeriodicShear(fname="shear").run(BASE + ["-d", str(tmp_path)])
+    before = load(str(tmp_path / "shear_2.hdf5"))["solver_data"]["wall_time"]
+    first = json.loads((tmp_path / "shear.info").read_text())
+    assert 0.0 < before <= first["wall_time"] == first["wall_time_total"]
+    # (a run's logger does not propagate: the capture listens to it directly)
+    monkeypatch.setattr(logging.getLogger("psph"), "handlers",
+                        [*logging.getLogger("psph").handlers, caplog.handler])
+    again = PeriodicShear(fname="shear")
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="psph"):
+        again.run(BASE + ["-d", str(tmp_path / "b"), "--restart",
+                          str(tmp_path / "shear_2.hdf5")])
+    info = json.loads((tmp_path / "b" / "shear.info").read_text())
+    assert info["wall_time_total"] == pytest.approx(before + info["wall_time"], rel=1e-12)
+    said = [m for m in caplog.messages if " steps to t = " in m][-1]
+    assert said.endswith(f"; the restarted part: {before + info['wall_time']:.2f} s in all, "
+                         "with the run before the restart"), said
+    # a scene's summary line, from the run or from its info file
+    again.run_wall = info["wall_time"]
+    note = f" (the restarted part; {info['wall_time_total']:.2f}s in all)"
+    assert Scene.wall_note(again) == note and Scene.wall_note(again, info=info) == note
+    assert Scene.wall_note(again, info=first) == ""
+
+
 def test_periodic_restart_is_bitwise_with_kept_ghosts(tmp_path):
     """The periodic ghosts are kept between rebuilds (the halo skin); a
     restart makes them from the file's state, and so does the run that

@@ -354,6 +354,11 @@ class Application:
         self.equations: list[Any] = []
         #: the communicator (a one-rank one until :meth:`setup`, and in serial runs)
         self.comm: Communicator = SerialCommunicator()
+        #: wall seconds of the run's parts before its restart (from the
+        #: restart file; None if it has none recorded, 0 for a run that
+        #: did not restart)
+        self.wall_before: float | None = 0.0
+        self._run_start: float | None = None
         self._run_comm = comm
         self.parallel_manager: ParallelManager | None = None
         self.nnps: Any = None
@@ -914,9 +919,13 @@ class Application:
                      symmetric=o.symmetric_pairs)
         if restart_data is not None:
             solver.load_restart_state(restart_data["solver_data"])
+            before = restart_data["solver_data"].get("wall_time")
+            self.wall_before = float(before) if isinstance(before, (int, float)) else None
             if o.rescale_dt != 1.0:
                 solver.dt *= o.rescale_dt
                 solver._dt_undamped *= o.rescale_dt
+        # Every output file records the run's wall time so far, all its parts.
+        solver.state_hooks.append(self._wall_state)
         # (before the probes, which start their series file)
         self._set_aside_earlier_outputs(restart_data)
         self._setup_probes(periodic_domain, restart_data)
@@ -1227,7 +1236,7 @@ class Application:
             self.setup(argv)
         solver = self.solver
         assert solver is not None
-        start = time.perf_counter()
+        start = self._run_start = time.perf_counter()
         try:
             with _interrupt_between_steps(solver):
                 solver.solve()
@@ -1247,8 +1256,9 @@ class Application:
         removed = solver.removed_totals()  # collective
         if self.comm.rank == 0:
             steps = solver.timing["nsteps"]
-            logger.info("psph: %d steps to t = %.6g in %.2f s (%.3f ms/step)", steps,
-                        solver.t, wall, 1e3 * solver.timing["steps"] / max(steps, 1))
+            logger.info("psph: %d steps to t = %.6g in %.2f s (%.3f ms/step)%s", steps,
+                        solver.t, wall, 1e3 * solver.timing["steps"] / max(steps, 1),
+                        self._wall_in_all(wall))
             if removed:
                 logger.warning("psph: particles that left the domain were removed from the "
                                "run (out_of_bounds='remove'): %s", ", ".join(
@@ -1261,6 +1271,30 @@ class Application:
                             + "; ".join(record["differences"]) if record["overridden"]
                             else "")
         self._release_output_directory()
+
+    def wall_total(self, wall: float) -> float | None:
+        """The wall seconds of the whole run, all its parts, when this part
+        took ``wall``: ``wall`` for a run that did not restart, that plus
+        the earlier parts' after a restart (None if the restart file
+        recorded none)."""
+        return None if self.wall_before is None else self.wall_before + wall
+
+    def _wall_in_all(self, wall: float) -> str:
+        """What the run's summary adds to this part's wall time after a
+        restart: the whole run's."""
+        if not getattr(self, "restart_record", None):
+            return ""
+        total = self.wall_total(wall)
+        return ("; the restarted part only (the file restarted from records no wall "
+                "time)" if total is None else f"; the restarted part: {total:.2f} s in all, "
+                "with the run before the restart")
+
+    def _wall_state(self) -> dict[str, Any]:
+        """The run's wall time so far, all its parts (an output file's
+        ``wall_time``; nothing when the earlier parts' is unknown)."""
+        part = 0.0 if self._run_start is None else time.perf_counter() - self._run_start
+        total = self.wall_total(part)
+        return {} if total is None else {"wall_time": total}
 
     def _write_info(self, wall: float, completed: bool | None = None) -> None:
         s = self.solver
@@ -1286,6 +1320,8 @@ class Application:
                          per_rank: Any, removed: dict[str, int]) -> None:
         info = {"fname": self.fname, "output_dir": os.path.abspath(self.output_dir),
                 "t": s.t, "tf": s.tf, "iterations": s.iteration, "wall_time": wall,
+                # (after a restart "wall_time" is the restarted part)
+                "wall_time_total": self.wall_total(wall),
                 "timing": s.timing, "nprocs": self.comm.size,
                 "args": self.args,
                 "completed": bool(s._done()) if completed is None else completed,

@@ -117,6 +117,26 @@ class Scene(Application):
         super().run(argv)
         self.run_wall = time.perf_counter() - start
 
+    def wall_note(self, part: float | None = None, info: dict | None = None,
+                  spec: str = ".2f") -> str:
+        """What a summary line adds after its ``wall=...s`` in a restarted
+        run, whose wall time is the restarted part's: ``" (the restarted
+        part; 12.34s in all)"`` (the whole run's, from the restart file), or
+        ``""`` for a run that did not restart. ``part`` defaults to
+        :attr:`run_wall`; ``info`` is the run's info file (``--post-process``:
+        its ``restart`` and ``wall_time_total``) instead of this run."""
+        if info is not None:
+            if not info.get("restart"):
+                return ""
+            total = info.get("wall_time_total")
+        else:
+            if not getattr(self, "restart_record", None):
+                return ""
+            total = self.wall_total(self.run_wall if part is None else part)
+        if not isinstance(total, (int, float)) or not math.isfinite(total):
+            return " (the restarted part)"
+        return f" (the restarted part; {format(total, spec)}s in all)"
+
     def report(self, info: dict, line: str) -> None:
         """Print the summary ``line``, and write ``info`` as JSON when ``--json``
         was given (NaN and infinite figures as ``null``: valid JSON). Call
