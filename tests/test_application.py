@@ -361,6 +361,48 @@ class ProbedShear(PeriodicShear):
                 fh.write(f"{name} of the run to iteration {self.solver.iteration}\n")
 
 
+class _UndeclaredProduct(PeriodicShear):
+    products = ("report.txt",)
+
+    def post_process(self, info_fname):
+        with open(self.product_path("report.txt"), "w") as fh:
+            fh.write("declared")
+        with open(self.product_path("front.csv"), "w") as fh:  # not declared
+            fh.write("not declared")
+
+
+def test_a_product_the_scene_does_not_declare_is_refused_at_set_up(tmp_path):
+    """A product written under a name the code spells out, but not among the
+    scene's products, is an error at set-up, before any step (it was a
+    warning after the whole run), naming the product, the file and line."""
+    import inspect
+
+    from psph.solver.application import UndeclaredProductError
+
+    app = _UndeclaredProduct(fname="undeclared")
+    line = next(i for i, text in enumerate(inspect.getsourcelines(_UndeclaredProduct)[0])
+                if "front.csv" in text) + inspect.getsourcelines(_UndeclaredProduct)[1]
+    with pytest.raises(UndeclaredProductError) as err:
+        app.setup(BASE + ["-d", str(tmp_path)])
+    assert str(err.value).startswith(
+        f"_UndeclaredProduct writes the product file 'front.csv' ({__file__}, line {line}), "
+        "which is not among its products ['report.txt']: add it to the class's 'products'")
+    assert app.solver is None and not list(tmp_path.glob("*.hdf5"))  # no step was made
+
+
+class _Figures(PeriodicShear):
+    def draw(self, fig, n):
+        self.save_figure(fig, "decay.png")
+        self.save_figure(fig, f"decay_{n}.png")  # made at run time: checked when written
+
+
+def test_the_set_up_check_finds_the_figures_too():
+    from psph.solver.application import _named_products
+
+    assert [(name, line) for name, _, line in _named_products(_Figures)] == [
+        ("decay.png", _Figures.draw.__code__.co_firstlineno + 1)]
+
+
 def test_a_run_sets_aside_the_outputs_of_an_earlier_run(tmp_path):
     """A restart from a middle file into its own directory, and a new run in a
     directory that holds a run, neither replace the earlier files nor mix

@@ -47,6 +47,7 @@ import json
 import logging
 import math
 import os
+import re
 import signal
 import sys
 import threading
@@ -72,6 +73,47 @@ logger = logging.getLogger("psph")
 
 class UndeclaredProductWarning(UserWarning):
     """A scene wrote a product file it does not list in its ``products``."""
+
+
+class UndeclaredProductError(ValueError):
+    """A scene's code writes a product file, under a name written out in it,
+    that the scene does not list in its ``products`` (found at set-up)."""
+
+
+#: a product named in the code: ``self.product_path("name")`` or
+#: ``self.save_figure(fig, "name")``
+_PRODUCT_CALL = re.compile(r"""self\.(?:product_path\(\s*|save_figure\(\s*[\w.\[\]]+\s*,\s*)"""
+                           r"""(?P<q>["'])(?P<name>[^"'\\{}]+)(?P=q)""")
+
+
+def _named_products(cls: type) -> list[tuple[str, str, int]]:
+    """``(name, file, line)`` of each product file the methods of ``cls``
+    (and of its bases outside psph) write under a name written out in the
+    code. Read from the classes' files with a pattern, not parsed: it costs
+    well under a millisecond at set-up."""
+    found = []
+    for klass in cls.__mro__:
+        if klass is object or klass.__module__.split(".")[0] == "psph":
+            continue
+        spans = []
+        for obj in vars(klass).values():
+            func = inspect.unwrap(getattr(obj, "__func__", obj))
+            if inspect.isfunction(func):
+                code = func.__code__
+                last = max((line for _, _, line in code.co_lines() if line is not None),
+                           default=code.co_firstlineno)
+                spans.append((code.co_firstlineno, last))
+        try:
+            path = inspect.getsourcefile(klass)
+            with open(path or "") as fh:
+                text = fh.read()
+        except (OSError, TypeError):
+            continue  # (a class made in an interpreter session: nothing to read)
+        for match in _PRODUCT_CALL.finditer(text):
+            line = 1 + text.count("\n", 0, match.start())
+            if any(first <= line <= last for first, last in spans):
+                found.append((match["name"], str(path), line))
+    return found
 
 KERNELS = {name: getattr(kernels_module, name) for name in kernels_module.list_all_kernels()}
 
@@ -490,7 +532,9 @@ class Application:
         declaration), with an :class:`UndeclaredProductWarning`: a new run
         would not set an earlier run's copy of it aside, so an old copy could
         be taken for the new run's. The test suite turns that warning into
-        an error, so the examples declare every product.
+        an error, so the examples declare every product. A name spelled out
+        in the scene's code is checked at set-up, before any step
+        (:class:`UndeclaredProductError`).
         """
         patterns = self.product_files()
         if not any(fnmatch.fnmatchcase(name, pattern) for pattern in patterns):
@@ -501,6 +545,22 @@ class Application:
                 UndeclaredProductWarning, stacklevel=2)
         os.makedirs(self.output_dir, exist_ok=True)
         return os.path.join(self.output_dir, name)
+
+    def _check_named_products(self) -> None:
+        """Before any step: a product the scene's code writes under a name
+        written out in it (``self.product_path("table.txt")``,
+        ``self.save_figure(fig, "plot.png")``) must be one of
+        :meth:`product_files`, or the run would end with its result written
+        under a name a new run does not set aside. A name made at run time
+        is checked when it is written (:meth:`product_path`)."""
+        patterns = self.product_files()
+        for name, path, line in _named_products(type(self)):
+            if not any(fnmatch.fnmatchcase(name, pattern) for pattern in patterns):
+                raise UndeclaredProductError(
+                    f"{type(self).__name__} writes the product file {name!r} ({path}, line "
+                    f"{line}), which is not among its products {patterns}: add it to the "
+                    f"class's 'products' (a new run sets an earlier run's products aside, "
+                    f"and only those)")
 
     def configure_solver(self) -> None:
         """Adjust the solver after the command line was applied."""
@@ -830,6 +890,7 @@ class Application:
         PySPH's order: the solver, the equations, then the particles."""
         self._setup_parallel()
         self._parse(argv)
+        self._check_named_products()
         if self.comm.size > 1 and self.options.collective_timeout is not None:
             self.comm.start_watchdog(self.options.collective_timeout)
         self._lock_output_directory()
