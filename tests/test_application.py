@@ -460,6 +460,47 @@ def test_a_run_sets_aside_the_outputs_of_an_earlier_run(tmp_path):
     assert series(aside)[1] == ["shear_0.hdf5", "shear_2.hdf5", "shear_3.hdf5"]
 
 
+class _NamedProducts(ProbedShear):
+    def write_products(self):
+        for name in ("report.txt", "front_1.csv"):
+            with open(self.product_path(name), "w") as fh:
+                fh.write(f"{name} of the run {self.fname}\n")
+
+
+def test_runs_of_other_names_in_one_directory_keep_their_own_products(tmp_path):
+    """Runs given other names (--fname) in the directory of a run: each
+    writes its products under its name, and a new run sets aside its own
+    run's files only, never another run's products or a file named like
+    another run's (run 'front''s probe series matches the pattern
+    'front_*.csv' of the scene's products)."""
+    out = tmp_path / "a"
+
+    def run(*args):
+        app = _NamedProducts(fname="shear")
+        app.run([*BASE[:-4], "--max-steps", "2", "-d", str(out), *args])
+        app.write_products()
+
+    run()
+    run("--fname", "b")
+    run("--fname", "front")
+    mine = {"report.txt": "shear", "front_1.csv": "shear", "b_report.txt": "b",
+            "b_front_1.csv": "b", "front_report.txt": "front", "front_front_1.csv": "front"}
+    for name, owner in mine.items():
+        assert (out / name).read_text().endswith(f" of the run {owner}\n"), name
+    series = (out / "front_probes.csv").read_text()
+    run("--fname", "b")  # sets aside run b's earlier files, only those
+    assert sorted(os.listdir(out / "b_superseded_1")) == [
+        "b.index.hdf", "b.info", "b.xdmf", "b_0.hdf5", "b_2.hdf5", "b_front_1.csv",
+        "b_probes.csv", "b_report.txt"]
+    run()  # the run under the scene's own name: its files, not run front's
+    assert sorted(os.listdir(out / "shear_superseded_1")) == [
+        "front_1.csv", "report.txt", "shear.index.hdf", "shear.info", "shear.xdmf",
+        "shear_0.hdf5", "shear_2.hdf5", "shear_probes.csv"]
+    assert (out / "front_probes.csv").read_text() == series
+    for name, owner in mine.items():
+        assert (out / name).read_text().endswith(f" of the run {owner}\n"), name
+
+
 def test_overwrite_deletes_the_earlier_run_instead(tmp_path):
     """--overwrite: a restart from a middle file deletes the later outputs,
     a new run all of the earlier run's files; nothing is set aside."""

@@ -975,3 +975,15 @@ def test_particle_data_leave_the_ranks_by_one_path():
     from psph.solver import solver as solver_module
     source = inspect.getsource(solver_module.Solver.dump_output)
     assert "io.dump(" in source and "gather" not in source
+
+
+def test_set_aside_takes_no_file_of_another_run(tmp_path):
+    """A product pattern that matches another run's numbered file or one of
+    the files named in ``keep`` leaves them where they are."""
+    for name in ("a_0.hdf5", "a_1.hdf5", "b_1.hdf5", "b_probes.csv", "plot_1.png", "x.csv"):
+        (tmp_path / name).write_text(name)
+    folder, moved = io.set_aside_outputs(tmp_path, "a", products=["*_1.*", "*.csv"],
+                                         keep=["b_probes.csv"])
+    assert moved == ["a_0.hdf5", "a_1.hdf5"]
+    assert sorted(os.listdir(folder)) == ["a_0.hdf5", "a_1.hdf5", "plot_1.png", "x.csv"]
+    assert sorted(os.listdir(tmp_path)) == ["a_superseded_1", "b_1.hdf5", "b_probes.csv"]

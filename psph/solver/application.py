@@ -387,6 +387,8 @@ class Application:
         if fname is None:
             fname = os.path.splitext(os.path.basename(sys.argv[0] or "psph"))[0] or "psph"
         self.fname = fname
+        # (a run given another name writes its products under that name)
+        self._default_fname = fname
         self.output_dir = output_dir or f"{fname}_output"
         self.domain = domain
         self.args: list[str] = []
@@ -523,6 +525,39 @@ class Application:
         options."""
         return list(self.products)
 
+    def product_name(self, name: str) -> str:
+        """The file name of the product ``name`` (or of a pattern) of this
+        run: ``name`` itself for a run under the scene's own name, and
+        ``<fname>_<name>`` for a run given another one (``--fname``), so
+        that two runs in one directory never write or set aside each
+        other's products."""
+        return self._product_name_of(self.fname, name)
+
+    def _product_name_of(self, fname: str, name: str) -> str:
+        return name if fname == self._default_fname else f"{fname}_{name}"
+
+    def _companion_names(self, fname: str) -> list[str]:
+        """The names of the files beside the numbered ones of run ``fname``:
+        its probe series, ``.info``, XDMF and XDMF index files."""
+        from .probes import series_filename
+        return [os.path.basename(series_filename(self.output_dir, fname)), f"{fname}.info",
+                f"{fname}.xdmf", f"{fname}.index.hdf"]
+
+    def _files_of_other_runs(self) -> list[str]:
+        """The names of the files in the output directory that belong to
+        the other runs there (other ``--fname``): their companions and
+        products, which a new run of this name must not set aside even
+        where one of its own products' patterns matches them."""
+        if not os.path.isdir(self.output_dir):
+            return []
+        names = os.listdir(self.output_dir)
+        keep: list[str] = []
+        for run in sorted(io.series.run_names(self.output_dir) - {self.fname}):
+            keep += self._companion_names(run) + [f"{run}.log"]
+            patterns = [self._product_name_of(run, p) for p in self.product_files()]
+            keep += [n for n in names if any(fnmatch.fnmatchcase(n, p) for p in patterns)]
+        return keep
+
     def product_path(self, name: str) -> str:
         """The path of the product ``name`` in the output directory (created
         if needed), to write it there.
@@ -544,7 +579,7 @@ class Application:
                 f"an earlier run's copy aside (add it to the class's 'products')",
                 UndeclaredProductWarning, stacklevel=2)
         os.makedirs(self.output_dir, exist_ok=True)
-        return os.path.join(self.output_dir, name)
+        return os.path.join(self.output_dir, self.product_name(name))
 
     def _check_named_products(self) -> None:
         """Before any step: a product the scene's code writes under a name
@@ -1030,19 +1065,18 @@ class Application:
                 f"{self.output_dir!r}: {error}")
 
     def _set_aside_on_root(self, restart_data: dict | None) -> None:
-        from .probes import series_filename
         after = None
         if restart_data is not None:
             here = os.path.realpath(self.output_dir)
             if os.path.dirname(os.path.realpath(self.options.restart)) == here:
                 after = int(restart_data["solver_data"]["iteration"])
-        companions = [os.path.basename(series_filename(self.output_dir, self.fname)),
-                      os.path.basename(self.info_filename), f"{self.fname}.xdmf",
-                      f"{self.fname}.index.hdf"]
+        companions = self._companion_names(self.fname)
         overwrite = bool(self.options.overwrite)
         folder, moved = io.set_aside_outputs(self.output_dir, self.fname, after,
                                              companions=companions, remove=overwrite,
-                                             products=self.product_files())
+                                             products=[self.product_name(p) for p in
+                                                       self.product_files()],
+                                             keep=self._files_of_other_runs())
         if not moved:
             return
         listed = f"{moved[0]}{f' ... {moved[-1]}' if len(moved) > 1 else ''}"

@@ -71,7 +71,8 @@ def get_files(dirname: str | os.PathLike | None = None, fname: str | None = None
 
 def set_aside_outputs(dirname: str | os.PathLike, fname: str, after: int | None = None,
                       companions: Sequence[str] = (), remove: bool = False,
-                      products: Sequence[str] = ()) -> tuple[str | None, list[str]]:
+                      products: Sequence[str] = (), keep: Sequence[str] = ()
+                      ) -> tuple[str | None, list[str]]:
     """Move the output files of an earlier run out of the way of a new one.
 
     The files ``<fname>_<iteration>.<ext>`` in ``dirname`` with an iteration
@@ -88,7 +89,9 @@ def set_aside_outputs(dirname: str | os.PathLike, fname: str, after: int | None 
     its own output files. ``products`` are names or glob patterns of the
     files the scene writes under fixed names (its figures, tables,
     histories: they describe the earlier run as a whole, and the new run
-    writes its own): the files of ``dirname`` that match are always moved.
+    writes its own): the files of ``dirname`` that match are always moved,
+    but for the numbered files of other runs and the names in ``keep``
+    (the other runs' files, which a pattern of this run's may match).
     ``remove`` deletes the numbered files instead (and the products, and
     with ``after`` None the companions): PySPH's overwriting, for
     ``--overwrite``. Nothing is done when no numbered file qualifies.
@@ -106,7 +109,8 @@ def set_aside_outputs(dirname: str | os.PathLike, fname: str, after: int | None 
         return None, []
     others = [os.path.join(path, name) for name in companions
               if os.path.isfile(os.path.join(path, name))]
-    made = _matching_files(path, products, exclude=set(later) | set(others))
+    made = _matching_files(path, products, exclude=set(later) | set(others), run=fname,
+                           keep=keep)
     if remove:
         for file in later + made + (others if after is None else []):
             os.remove(file)
@@ -130,18 +134,32 @@ def set_aside_outputs(dirname: str | os.PathLike, fname: str, after: int | None 
     return folder, [os.path.basename(f) for f in later]
 
 
-def _matching_files(path: str, patterns: Sequence[str], exclude: set[str]) -> list[str]:
+def _matching_files(path: str, patterns: Sequence[str], exclude: set[str],
+                    run: str | None = None, keep: Sequence[str] = ()) -> list[str]:
     """The files (not folders) directly in ``path`` whose names match one of
-    ``patterns`` (:mod:`fnmatch`), without those in ``exclude``."""
+    ``patterns`` (:mod:`fnmatch`), without those in ``exclude``, the names
+    in ``keep`` and, with ``run``, the numbered output files of other runs."""
     if not patterns:
         return []
+    others = set(keep)
+    if run is not None:
+        others |= {name for prefix, _, name in numbered_outputs(path) if prefix != run}
     found = []
     for name in sorted(os.listdir(path)):
         file = os.path.join(path, name)
-        if file not in exclude and os.path.isfile(file) and \
+        if file not in exclude and name not in others and os.path.isfile(file) and \
                 any(fnmatch.fnmatchcase(name, pattern) for pattern in patterns):
             found.append(file)
     return found
+
+
+def run_names(dirname: str | os.PathLike) -> set[str]:
+    """The names (``fname``) of the runs with files in ``dirname``: the
+    prefixes of its numbered output files and the stems of its ``.info``
+    files."""
+    path = os.fspath(dirname)
+    return ({prefix for prefix, _, _ in numbered_outputs(path)}
+            | {n[:-5] for n in os.listdir(path) if n.endswith(".info") and len(n) > 5})
 
 
 def iter_output(files: str | os.PathLike | Iterable[str | os.PathLike],
