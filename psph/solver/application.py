@@ -42,10 +42,12 @@ import faulthandler
 import fnmatch
 import functools
 import glob
+import inspect
 import json
 import logging
 import math
 import os
+import re
 import signal
 import sys
 import threading
@@ -61,7 +63,7 @@ from ..base.particle_array import ParticleArray
 from ..parallel.communicator import Communicator, SerialCommunicator, get_communicator
 from . import io
 from .share import Share
-from .solver import Solver
+from .solver import OUTPUT_SETTINGS_WITHOUT_EFFECT, Solver
 
 if TYPE_CHECKING:
     from ..parallel.manager import ParallelManager
@@ -71,6 +73,47 @@ logger = logging.getLogger("psph")
 
 class UndeclaredProductWarning(UserWarning):
     """A scene wrote a product file it does not list in its ``products``."""
+
+
+class UndeclaredProductError(ValueError):
+    """A scene's code writes a product file, under a name written out in it,
+    that the scene does not list in its ``products`` (found at set-up)."""
+
+
+#: a product named in the code: ``self.product_path("name")`` or
+#: ``self.save_figure(fig, "name")``
+_PRODUCT_CALL = re.compile(r"""self\.(?:product_path\(\s*|save_figure\(\s*[\w.\[\]]+\s*,\s*)"""
+                           r"""(?P<q>["'])(?P<name>[^"'\\{}]+)(?P=q)""")
+
+
+def _named_products(cls: type) -> list[tuple[str, str, int]]:
+    """``(name, file, line)`` of each product file the methods of ``cls``
+    (and of its bases outside psph) write under a name written out in the
+    code. Read from the classes' files with a pattern, not parsed: it costs
+    well under a millisecond at set-up."""
+    found = []
+    for klass in cls.__mro__:
+        if klass is object or klass.__module__.split(".")[0] == "psph":
+            continue
+        spans = []
+        for obj in vars(klass).values():
+            func = inspect.unwrap(getattr(obj, "__func__", obj))
+            if inspect.isfunction(func):
+                code = func.__code__
+                last = max((line for _, _, line in code.co_lines() if line is not None),
+                           default=code.co_firstlineno)
+                spans.append((code.co_firstlineno, last))
+        try:
+            path = inspect.getsourcefile(klass)
+            with open(path or "") as fh:
+                text = fh.read()
+        except (OSError, TypeError):
+            continue  # (a class made in an interpreter session: nothing to read)
+        for match in _PRODUCT_CALL.finditer(text):
+            line = 1 + text.count("\n", 0, match.start())
+            if any(first <= line <= last for first, last in spans):
+                found.append((match["name"], str(path), line))
+    return found
 
 KERNELS = {name: getattr(kernels_module, name) for name in kernels_module.list_all_kernels()}
 
@@ -87,9 +130,9 @@ NNPS_NAMES = ["box", "ll", "sh", "esh", "ci", "sfc", "comp_tree", "strat_hash",
 #: (flags, argparse keywords, the reason said when the option is given).
 ACCEPTED_OPTIONS: list[tuple[tuple[str, ...], dict[str, Any], str]] = [
     (("--detailed-output",), {"action": "store_true"},
-     "psph's output files always hold every property (every file restarts)"),
+     OUTPUT_SETTINGS_WITHOUT_EFFECT["detailed_output"]),
     (("--output-dump-remote",), {"action": "store_true"},
-     "psph writes each particle once, from its owner rank"),
+     OUTPUT_SETTINGS_WITHOUT_EFFECT["output_dump_remote"]),
     (("--omp-schedule",), {"default": None}, "psph's OpenMP loops use a guided schedule"),
     (("--opencl",), {"action": "store_true"}, "psph has no OpenCL backend"),
     (("--cuda",), {"action": "store_true"}, "psph has no CUDA backend"),
@@ -129,7 +172,7 @@ ACCEPTED_OPTIONS: list[tuple[tuple[str, ...], dict[str, Any], str]] = [
     (("--parallel-scale-factor",), {"type": float, "default": None},
      "psph's halo is the kernel's radius plus --halo-skin"),
     (("--parallel-output-mode",), {"choices": ["collected", "distributed"], "default": None},
-     "psph writes one file per output time whatever the rank count"),
+     OUTPUT_SETTINGS_WITHOUT_EFFECT["parallel_output_mode"]),
     (("--interactive",), {"action": "store_true"}, "psph has no solver interfaces"),
     (("--xml-rpc",), {"default": None}, "psph has no solver interfaces"),
     (("--multiproc",), {"default": None}, "psph has no solver interfaces"),
@@ -329,11 +372,23 @@ class Application:
         by default every rank of the job.
     """
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        # A ported PySPH script calls post_process itself, after run(): Ctrl-C
+        # there ends with one line too, and sys.exit on one rank ends the job.
+        method = cls.__dict__.get("post_process")
+        if inspect.isfunction(method) and not getattr(method, "_psph_guarded", False):
+            guarded = _end_job_on_exit(method)
+            guarded._psph_guarded = True  # type: ignore[attr-defined]
+            cls.post_process = guarded  # type: ignore[method-assign]
+
     def __init__(self, fname: str | None = None, output_dir: str | None = None,
                  domain: Any = None, comm: Any = None) -> None:
         if fname is None:
             fname = os.path.splitext(os.path.basename(sys.argv[0] or "psph"))[0] or "psph"
         self.fname = fname
+        # (a run given another name writes its products under that name)
+        self._default_fname = fname
         self.output_dir = output_dir or f"{fname}_output"
         self.domain = domain
         self.args: list[str] = []
@@ -343,6 +398,11 @@ class Application:
         self.equations: list[Any] = []
         #: the communicator (a one-rank one until :meth:`setup`, and in serial runs)
         self.comm: Communicator = SerialCommunicator()
+        #: wall seconds of the run's parts before its restart (from the
+        #: restart file; None if it has none recorded, 0 for a run that
+        #: did not restart)
+        self.wall_before: float | None = 0.0
+        self._run_start: float | None = None
         self._run_comm = comm
         self.parallel_manager: ParallelManager | None = None
         self.nnps: Any = None
@@ -465,6 +525,39 @@ class Application:
         options."""
         return list(self.products)
 
+    def product_name(self, name: str) -> str:
+        """The file name of the product ``name`` (or of a pattern) of this
+        run: ``name`` itself for a run under the scene's own name, and
+        ``<fname>_<name>`` for a run given another one (``--fname``), so
+        that two runs in one directory never write or set aside each
+        other's products."""
+        return self._product_name_of(self.fname, name)
+
+    def _product_name_of(self, fname: str, name: str) -> str:
+        return name if fname == self._default_fname else f"{fname}_{name}"
+
+    def _companion_names(self, fname: str) -> list[str]:
+        """The names of the files beside the numbered ones of run ``fname``:
+        its probe series, ``.info``, XDMF and XDMF index files."""
+        from .probes import series_filename
+        return [os.path.basename(series_filename(self.output_dir, fname)), f"{fname}.info",
+                f"{fname}.xdmf", f"{fname}.index.hdf"]
+
+    def _files_of_other_runs(self) -> list[str]:
+        """The names of the files in the output directory that belong to
+        the other runs there (other ``--fname``): their companions and
+        products, which a new run of this name must not set aside even
+        where one of its own products' patterns matches them."""
+        if not os.path.isdir(self.output_dir):
+            return []
+        names = os.listdir(self.output_dir)
+        keep: list[str] = []
+        for run in sorted(io.series.run_names(self.output_dir) - {self.fname}):
+            keep += self._companion_names(run) + [f"{run}.log"]
+            patterns = [self._product_name_of(run, p) for p in self.product_files()]
+            keep += [n for n in names if any(fnmatch.fnmatchcase(n, p) for p in patterns)]
+        return keep
+
     def product_path(self, name: str) -> str:
         """The path of the product ``name`` in the output directory (created
         if needed), to write it there.
@@ -474,7 +567,9 @@ class Application:
         declaration), with an :class:`UndeclaredProductWarning`: a new run
         would not set an earlier run's copy of it aside, so an old copy could
         be taken for the new run's. The test suite turns that warning into
-        an error, so the examples declare every product.
+        an error, so the examples declare every product. A name spelled out
+        in the scene's code is checked at set-up, before any step
+        (:class:`UndeclaredProductError`).
         """
         patterns = self.product_files()
         if not any(fnmatch.fnmatchcase(name, pattern) for pattern in patterns):
@@ -484,7 +579,23 @@ class Application:
                 f"an earlier run's copy aside (add it to the class's 'products')",
                 UndeclaredProductWarning, stacklevel=2)
         os.makedirs(self.output_dir, exist_ok=True)
-        return os.path.join(self.output_dir, name)
+        return os.path.join(self.output_dir, self.product_name(name))
+
+    def _check_named_products(self) -> None:
+        """Before any step: a product the scene's code writes under a name
+        written out in it (``self.product_path("table.txt")``,
+        ``self.save_figure(fig, "plot.png")``) must be one of
+        :meth:`product_files`, or the run would end with its result written
+        under a name a new run does not set aside. A name made at run time
+        is checked when it is written (:meth:`product_path`)."""
+        patterns = self.product_files()
+        for name, path, line in _named_products(type(self)):
+            if not any(fnmatch.fnmatchcase(name, pattern) for pattern in patterns):
+                raise UndeclaredProductError(
+                    f"{type(self).__name__} writes the product file {name!r} ({path}, line "
+                    f"{line}), which is not among its products {patterns}: add it to the "
+                    f"class's 'products' (a new run sets an earlier run's products aside, "
+                    f"and only those)")
 
     def configure_solver(self) -> None:
         """Adjust the solver after the command line was applied."""
@@ -739,8 +850,9 @@ class Application:
             fh = logging.FileHandler(o.logfile or os.path.join(self.output_dir,
                                                                f"{self.fname}.log"), mode="a")
             fh.setLevel(logging.DEBUG)
-            fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: "
-                                              "%(message)s"))
+            # (psph's messages name psph themselves, "psph: ...", as the
+            # console shows them: the logger's name again would double it)
+            fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
             fh._psph = True  # type: ignore[attr-defined]
             root.addHandler(fh)
         root.propagate = False
@@ -813,6 +925,7 @@ class Application:
         PySPH's order: the solver, the equations, then the particles."""
         self._setup_parallel()
         self._parse(argv)
+        self._check_named_products()
         if self.comm.size > 1 and self.options.collective_timeout is not None:
             self.comm.start_watchdog(self.options.collective_timeout)
         self._lock_output_directory()
@@ -902,9 +1015,13 @@ class Application:
                      symmetric=o.symmetric_pairs)
         if restart_data is not None:
             solver.load_restart_state(restart_data["solver_data"])
+            before = restart_data["solver_data"].get("wall_time")
+            self.wall_before = float(before) if isinstance(before, (int, float)) else None
             if o.rescale_dt != 1.0:
                 solver.dt *= o.rescale_dt
                 solver._dt_undamped *= o.rescale_dt
+        # Every output file records the run's wall time so far, all its parts.
+        solver.state_hooks.append(self._wall_state)
         # (before the probes, which start their series file)
         self._set_aside_earlier_outputs(restart_data)
         self._setup_probes(periodic_domain, restart_data)
@@ -948,19 +1065,18 @@ class Application:
                 f"{self.output_dir!r}: {error}")
 
     def _set_aside_on_root(self, restart_data: dict | None) -> None:
-        from .probes import series_filename
         after = None
         if restart_data is not None:
             here = os.path.realpath(self.output_dir)
             if os.path.dirname(os.path.realpath(self.options.restart)) == here:
                 after = int(restart_data["solver_data"]["iteration"])
-        companions = [os.path.basename(series_filename(self.output_dir, self.fname)),
-                      os.path.basename(self.info_filename), f"{self.fname}.xdmf",
-                      f"{self.fname}.index.hdf"]
+        companions = self._companion_names(self.fname)
         overwrite = bool(self.options.overwrite)
         folder, moved = io.set_aside_outputs(self.output_dir, self.fname, after,
                                              companions=companions, remove=overwrite,
-                                             products=self.product_files())
+                                             products=[self.product_name(p) for p in
+                                                       self.product_files()],
+                                             keep=self._files_of_other_runs())
         if not moved:
             return
         listed = f"{moved[0]}{f' ... {moved[-1]}' if len(moved) > 1 else ''}"
@@ -1215,7 +1331,7 @@ class Application:
             self.setup(argv)
         solver = self.solver
         assert solver is not None
-        start = time.perf_counter()
+        start = self._run_start = time.perf_counter()
         try:
             with _interrupt_between_steps(solver):
                 solver.solve()
@@ -1235,8 +1351,9 @@ class Application:
         removed = solver.removed_totals()  # collective
         if self.comm.rank == 0:
             steps = solver.timing["nsteps"]
-            logger.info("psph: %d steps to t = %.6g in %.2f s (%.3f ms/step)", steps,
-                        solver.t, wall, 1e3 * solver.timing["steps"] / max(steps, 1))
+            logger.info("psph: %d steps to t = %.6g in %.2f s (%.3f ms/step)%s", steps,
+                        solver.t, wall, 1e3 * solver.timing["steps"] / max(steps, 1),
+                        self._wall_in_all(wall))
             if removed:
                 logger.warning("psph: particles that left the domain were removed from the "
                                "run (out_of_bounds='remove'): %s", ", ".join(
@@ -1249,6 +1366,30 @@ class Application:
                             + "; ".join(record["differences"]) if record["overridden"]
                             else "")
         self._release_output_directory()
+
+    def wall_total(self, wall: float) -> float | None:
+        """The wall seconds of the whole run, all its parts, when this part
+        took ``wall``: ``wall`` for a run that did not restart, that plus
+        the earlier parts' after a restart (None if the restart file
+        recorded none)."""
+        return None if self.wall_before is None else self.wall_before + wall
+
+    def _wall_in_all(self, wall: float) -> str:
+        """What the run's summary adds to this part's wall time after a
+        restart: the whole run's."""
+        if not getattr(self, "restart_record", None):
+            return ""
+        total = self.wall_total(wall)
+        return ("; the restarted part only (the file restarted from records no wall "
+                "time)" if total is None else f"; the restarted part: {total:.2f} s in all, "
+                "with the run before the restart")
+
+    def _wall_state(self) -> dict[str, Any]:
+        """The run's wall time so far, all its parts (an output file's
+        ``wall_time``; nothing when the earlier parts' is unknown)."""
+        part = 0.0 if self._run_start is None else time.perf_counter() - self._run_start
+        total = self.wall_total(part)
+        return {} if total is None else {"wall_time": total}
 
     def _write_info(self, wall: float, completed: bool | None = None) -> None:
         s = self.solver
@@ -1274,6 +1415,8 @@ class Application:
                          per_rank: Any, removed: dict[str, int]) -> None:
         info = {"fname": self.fname, "output_dir": os.path.abspath(self.output_dir),
                 "t": s.t, "tf": s.tf, "iterations": s.iteration, "wall_time": wall,
+                # (after a restart "wall_time" is the restarted part)
+                "wall_time_total": self.wall_total(wall),
                 "timing": s.timing, "nprocs": self.comm.size,
                 "args": self.args,
                 "completed": bool(s._done()) if completed is None else completed,
