@@ -131,6 +131,15 @@ def trace(example: str, argv: list[str], model_every: int = 50,
         return due
 
     balancer.check = recorded_check  # type: ignore[method-assign]
+    check_measured = balancer.check_measured
+
+    def recorded_check_measured(load: float, spread: float, window: int) -> bool:
+        due = check_measured(load, spread, window)
+        checks.append((solver.iteration, float(load), balancer.last_imbalance, bool(due),
+                       balancer.last_noise, balancer.last_queue_seconds))
+        return due
+
+    balancer.check_measured = recorded_check_measured  # type: ignore[method-assign]
     solver.add_pre_step_callback(mark)
     app.run(argv)
     mark(solver)

@@ -197,16 +197,23 @@ def test_balance_interval_option_reaches_the_balancer():
     assert_all_ranks(comm, problems, "balance interval")
 
 
-def _fed_balancer(comm, busy_of_step, steps, **settings):
+def _fed_balancer(comm, busy_of_step, steps, rebalance_seconds=1e-3, queue_of_step=None,
+                  **settings):
     """A balancer with a balanced model, fed ``busy_of_step(step, rank)``
-    busy seconds (pass seconds equal on every rank) for ``steps`` steps;
-    returns it and the steps at which it rebalanced."""
-    lb = LoadBalancer(comm, threshold=0.1, interval=50, persistence=2, **settings)
+    busy seconds (pass seconds equal on every rank) for ``steps`` steps,
+    each of which waited ``queue_of_step(step, rank)`` seconds for a core
+    (none when not given); returns it and the steps at which it
+    rebalanced."""
+    waited = [0.0]
+    lb = LoadBalancer(comm, threshold=0.1, interval=50, persistence=2,
+                      queue_clock=lambda: waited[0], **settings)
     at: list[int] = []
     step = [0]
     lb.use_cost_model(lambda: {"a": np.ones(10)}, lambda weights: at.append(step[0]))
-    lb.rebalance_seconds = 1e-3
+    lb.rebalance_seconds = rebalance_seconds
     for step[0] in range(1, steps + 1):
+        if queue_of_step is not None:
+            waited[0] += queue_of_step(step[0], comm.rank)
         lb.after_step({"a": 1.0}, busy=busy_of_step(step[0], comm.rank))
     return lb, at
 
@@ -273,3 +280,112 @@ def test_early_check_settings_are_checked():
         LoadBalancer(SerialCommunicator(), early_interval=-1)
     with pytest.raises(ValueError, match="early_checks must be >= 0"):
         LoadBalancer(SerialCommunicator(), early_checks=-2)
+
+
+@pytest.mark.mpi(min_size=2)
+def test_noise_is_no_imbalance_to_correct():
+    """Rank 0 busy 6 % longer than the others on average: steadily, it is
+    corrected (at step 21, two early checks in); when its steps alternate
+    0.5 s above and below that mean (the windows' sums exactly as
+    imbalanced, the steps' spread far larger), the imbalance is within its
+    noise and no particle moves in 300 steps. So is a 15 % imbalance whose
+    correction would cost more than it saves over the payback intervals;
+    a cheap one is corrected at once."""
+    comm = get_communicator()
+    problems = []
+
+    def steady(step, rank):
+        return 1.06 if rank == 0 else 1.0
+
+    def noisy(step, rank):
+        return 1.06 + 0.5 * (-1) ** step if rank == 0 else 1.0
+
+    lb, at = _fed_balancer(comm, steady, 120)
+    if at[:1] != [21]:
+        problems.append(f"a steady 6 % imbalance: rebalanced at {at}, expected first at 21")
+    lb, at = _fed_balancer(comm, noisy, 300)
+    if at:
+        problems.append(f"a 6 % imbalance in noise: rebalanced at {at}")
+    if not lb.last_noise > lb.last_imbalance > 0.02:
+        problems.append(f"noise {lb.last_noise}, imbalance {lb.last_imbalance}")
+
+    def large(step, rank):
+        return 1.3 if rank == 0 else 1.0
+
+    lb, at = _fed_balancer(comm, large, 120, rebalance_seconds=1e6)
+    if at:
+        problems.append(f"a 15 % imbalance that a rebalance does not pay: rebalanced at {at}")
+    if not lb.last_imbalance > lb.threshold:
+        problems.append(f"imbalance {lb.last_imbalance} not over the threshold")
+    _, at = _fed_balancer(comm, large, 120)
+    if at[:1] != [21]:
+        problems.append(f"a 15 % imbalance, cheap to correct: rebalanced at {at}")
+    assert_all_ranks(comm, problems, "noise")
+
+
+@pytest.mark.mpi(min_size=2)
+def test_time_sharing_a_core_is_no_work():
+    """Rank 0 busy 20 % longer than the others: when it spent the extra
+    seconds waiting for its core (another process shared it: its run-queue
+    clock advanced by them) nothing moves; when it did not (a core slowed by
+    the host: the same work takes longer) it is corrected at step 21."""
+    comm = get_communicator()
+    problems = []
+
+    def slow(step, rank):
+        return 1.2 if rank == 0 else 1.0
+
+    def shared(step, rank):
+        return 0.2 if rank == 0 else 0.0
+
+    lb, at = _fed_balancer(comm, slow, 150, queue_of_step=shared)
+    if at:
+        problems.append(f"time-sharing rank 0's core: rebalanced at {at}")
+    if comm.rank == 0 and not lb.last_queue_seconds > 1.0:
+        problems.append(f"waited {lb.last_queue_seconds} s for a core in the last window")
+    _, at = _fed_balancer(comm, slow, 150)
+    if at[:1] != [21]:
+        problems.append(f"a slowed core: rebalanced at {at}, expected first at 21")
+    assert_all_ranks(comm, problems, "time-sharing")
+
+
+def _spin(seconds):
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
+def test_run_queue_clock_counts_the_wait_for_a_shared_core():
+    """The run-queue clock of a thread that shares its core with a spinning
+    process advances by a good part of the wall time (Linux); a balancer
+    set up by this thread uses it."""
+    import subprocess
+
+    from psph.parallel.load_balance import run_queue_clock
+
+    clock = run_queue_clock()
+    if not sys.platform.startswith("linux"):
+        assert clock is None or clock() >= 0
+        return
+    assert clock is not None, "no run-queue clock on Linux"
+    lb = LoadBalancer(SerialCommunicator())
+    lb.use_cost_model(lambda: {"a": np.ones(1)}, lambda weights: None)
+    assert lb.queue_clock is not None
+    core = min(os.sched_getaffinity(0))
+    before_mask = os.sched_getaffinity(0)
+    rival = subprocess.Popen([sys.executable, "-c",
+                              "import os, time\n"
+                              f"os.sched_setaffinity(0, {{{core}}})\n"
+                              "end = time.time() + 3\n"
+                              "while time.time() < end: pass\n"])
+    try:
+        os.sched_setaffinity(0, {core})
+        time.sleep(0.3)  # (the rival pinned and spinning)
+        start_wall, start_queue = time.perf_counter(), clock()
+        _spin(0.6)
+        wall, waited = time.perf_counter() - start_wall, clock() - start_queue
+    finally:
+        os.sched_setaffinity(0, before_mask)
+        rival.kill()
+        rival.wait()
+    assert waited > 0.1 * wall, f"waited {waited:.3f} s for the core in {wall:.3f} s"

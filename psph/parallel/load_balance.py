@@ -21,18 +21,23 @@ The policy, in the order it applies:
 2. Every :attr:`LoadBalancer.interval` steps the measured seconds are
    checked: the seconds each rank was busy in its steps (its own work, the
    waits in collectives left out) when the solver hands them over, else
-   the seconds of its compiled passes. A measured imbalance over the
-   threshold must last :attr:`LoadBalancer.persistence` checks in a row (a
-   noisy spell on a shared machine should not move particles; a slow core
-   should). So must a smaller one, over
-   :attr:`LoadBalancer.fine_threshold`, which is corrected only when it is
-   worth it: when the time the busiest rank loses over the next
-   :attr:`LoadBalancer.payback_checks` intervals, ``imbalance * mean``
-   busy seconds per interval, exceeds what the last rebalance took (the
-   slowest rank's seconds). The checks in a row must find the same rank
-   the busiest. The weights are then the model's costs,
-   scaled per array to the seconds measured on all ranks
-   (:func:`calibrate`), and by this rank's speed.
+   the seconds of its compiled passes. From the busy seconds the seconds
+   the rank waited for a core (:class:`RunQueueClock`: another process
+   time-shared it) are taken out; a core slowed by the host still counts,
+   its work takes longer. An imbalance over
+   :attr:`LoadBalancer.fine_threshold` is corrected only when it is worth
+   it (:meth:`LoadBalancer.check_measured`): when the busiest rank's excess
+   it removes, the imbalance less twice its noise (the spread of the
+   steps' busy seconds over the window), over the next
+   :attr:`LoadBalancer.payback_checks` intervals exceeds what the last
+   rebalance took (the slowest rank's seconds). So a large imbalance is
+   corrected at once, a small one when it is steady and a rebalance is
+   cheap, and noise, however large, not at all. It must be found due in
+   :attr:`LoadBalancer.persistence` checks in a row with the same rank the
+   busiest (a noisy spell on a shared machine picks one at random; a slow
+   core stays slow). The weights are then the model's costs, scaled per
+   array to the seconds measured on all ranks (:func:`calibrate`), and by
+   this rank's speed.
 3. A rebalance that could not bring the imbalance under the threshold is
    not repeated at once: the next waits until the imbalance has grown by
    half the threshold over the lowest seen since (the *floor*).
@@ -62,6 +67,8 @@ by another job then keeps its share (see docs/parallel.md).
 from __future__ import annotations
 
 import logging
+import math
+import os
 import time
 from typing import Callable, Mapping
 
@@ -88,6 +95,49 @@ def imbalance_and_mean(comm: Communicator, load: float) -> tuple[float, float]:
         return 0.0, 0.0
     mean = total / comm.size
     return peak / mean - 1.0, mean
+
+
+class RunQueueClock:
+    """The seconds the calling thread has waited for a core so far.
+
+    Linux counts, per thread, the time it was ready to run but another
+    task held its core (the second field of ``/proc/thread-self/schedstat``,
+    in nanoseconds). A rank that time-shares its core with another process
+    spends that time in its step's wall clock without working; a rank on a
+    core slowed by the host (the VM's other tenants) does not wait in the
+    queue, it runs longer. The file is opened once, by the thread whose
+    clock it is; reading it costs a few microseconds (once per load check).
+    """
+
+    PATH = "/proc/thread-self/schedstat"
+
+    def __init__(self) -> None:
+        self._fd = os.open(self.PATH, os.O_RDONLY)
+        try:
+            self()
+        except (OSError, IndexError, ValueError):
+            self.close()
+            raise
+
+    def __call__(self) -> float:
+        return int(os.pread(self._fd, 128, 0).split()[1]) * 1e-9
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    def __del__(self) -> None:
+        self.close()
+
+
+def run_queue_clock() -> Callable[[], float] | None:
+    """A :class:`RunQueueClock` of the calling thread, or None where the
+    system does not count the time (not Linux, no ``/proc``)."""
+    try:
+        return RunQueueClock()
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def calibrate(costs: Weights, seconds: Mapping[str, float],
@@ -152,21 +202,28 @@ class LoadBalancer:
         corrected when the time it costs over ``payback_checks`` intervals
         exceeds what the last rebalance took (see the module docstring).
     payback_checks
-        The intervals over which a small imbalance's cost is weighed
-        against a rebalance.
+        The intervals over which an imbalance's cost is weighed against a
+        rebalance (0: none; then only imbalances over ``threshold`` are
+        corrected, when they exceed twice their noise).
     early_interval
         Steps between the measured checks that follow the first check and
         every rebalance (0: none sooner than ``interval``).
     early_checks
         How many checks come every ``early_interval`` steps after the first
         check and after every rebalance.
+    queue_clock
+        The clock of the seconds this rank's thread waited for a core, taken
+        out of its busy seconds: True for the :class:`RunQueueClock` of the
+        thread that sets the cost model (none where the system has none),
+        False for none, or a callable returning seconds.
     """
 
     def __init__(self, comm: Communicator, threshold: float = 0.1, *, interval: int = 50,
                  initial_tolerance: float = 0.02, persistence: int = 2,
                  deterministic: bool = False, fine_threshold: float = 0.02,
                  payback_checks: int = 4, early_interval: int = 10,
-                 early_checks: int = 3) -> None:
+                 early_checks: int = 3,
+                 queue_clock: Callable[[], float] | bool = True) -> None:
         if not threshold >= 0:
             raise ValueError(f"load balance: threshold must be >= 0, got {threshold!r}")
         self.comm = comm
@@ -187,6 +244,20 @@ class LoadBalancer:
         self._seconds: dict[str, float] = {}
         self._busy = 0.0
         self._busy_steps = 0
+        #: the busy seconds of each step since the last check (their spread
+        #: is the noise of the window's load)
+        self._busy_each: list[float] = []
+        #: the clock of this thread's seconds waiting for a core (True: the
+        #: run-queue clock, opened by the thread that sets the cost model)
+        self._queue_clock_setting = queue_clock
+        self.queue_clock: Callable[[], float] | None = \
+            queue_clock if callable(queue_clock) else None
+        self._queue_at = 0.0
+        #: the relative noise of the last measured check's imbalance, the
+        #: busy seconds this rank waited for a core in its window, and the
+        #: seconds a rebalance was reckoned to save over the payback intervals
+        self.last_noise = self.last_queue_seconds = self.last_gain = 0.0
+        self._busiest = -1
         self._last_busiest = -1
         self._steps = 0
         self._imbalanced_checks = 0
@@ -269,6 +340,14 @@ class LoadBalancer:
         self._checked_at = self._early_left = 0
         self._seconds = {}
         self._busy, self._busy_steps = 0.0, 0
+        self._busy_each = []
+        if self._queue_clock_setting is True and self.queue_clock is None:
+            self.queue_clock = run_queue_clock()
+        self._queue_at = self._queue_now()
+
+    def _queue_now(self) -> float:
+        clock = self.queue_clock
+        return float(clock()) if clock is not None else 0.0
 
     @property
     def by_cost(self) -> bool:
@@ -291,6 +370,7 @@ class LoadBalancer:
         if busy is not None:
             self._busy += float(busy)
             self._busy_steps += 1
+            self._busy_each.append(float(busy))
         self._steps += 1
         before = self._rebalance_calls
         if self._steps == 1:
@@ -314,6 +394,8 @@ class LoadBalancer:
         self._checked_at = self._steps
         self._seconds = {name: 0.0 for name in self._seconds}
         self._busy, self._busy_steps = 0.0, 0
+        self._busy_each = []
+        self._queue_at = self._queue_now()
 
     def _early(self) -> bool:
         """Whether the next check is an early one (not in deterministic
@@ -353,12 +435,69 @@ class LoadBalancer:
         self.rebalance_seconds = float(self.comm.allreduce(time.perf_counter() - start,
                                                            "max"))
 
-    def _busiest_rank(self) -> int:
-        """The rank with the largest load at the last check (the highest of
-        equals; collective)."""
-        peak = (1.0 + self.last_imbalance) * self.last_mean
-        mine = self.comm.rank if self.last_load >= peak * (1.0 - 1e-12) else -1
-        return int(self.comm.allreduce(mine, "max"))
+    def check_measured(self, load: float, spread: float, window: int) -> bool:
+        """Weigh a measured imbalance against what a rebalance costs
+        (collective: one allreduce).
+
+        ``load`` is this rank's busy seconds over the last ``window`` steps,
+        ``spread`` the noise of that sum (its standard error, from the
+        spread of the steps' busy seconds). The imbalance is
+        ``max(load) / mean(load) - 1`` and its noise ``max(spread) /
+        mean(load)``. A rebalance would save the busiest rank's excess over
+        the mean at every step; as a conservative estimate of the excess it
+        removes, the imbalance less twice its noise. Due when that, over the
+        next :attr:`payback_checks` intervals (``imbalance * mean`` busy
+        seconds per step), exceeds what the last rebalance took
+        (:attr:`rebalance_seconds`), and the imbalance passes
+        :attr:`fine_threshold` and the floor (see the module docstring).
+        With ``payback_checks=0`` no cost is weighed: an imbalance over the
+        threshold and beyond its noise is due, a smaller one never.
+        """
+        size, rank = self.comm.size, self.comm.rank
+        mine = np.zeros(2 * size)
+        mine[rank], mine[size + rank] = float(load), float(spread)
+        both = np.asarray(self.comm.allreduce(mine, "sum"), dtype=float)
+        loads, spreads = both[:size], both[size:]
+        mean = float(loads.sum()) / size
+        self.last_load, self.last_mean = float(load), mean
+        if mean <= 0:
+            value = noise = 0.0
+            self._busiest = size - 1
+        else:
+            peak = float(loads.max())
+            value, noise = peak / mean - 1.0, float(spreads.max()) / mean
+            # (the highest of equals: every rank finds the same one)
+            self._busiest = int(np.flatnonzero(loads >= peak * (1.0 - 1e-12))[-1])
+        self.last_imbalance, self.last_noise = value, noise
+        self.floor = min(self.floor, value)
+        limit = min(self.threshold, self.fine_threshold)
+        due = value > limit and value > self.floor + 0.5 * limit
+        removable = max(value - 2.0 * noise, 0.0)
+        per_step = mean / max(int(window), 1)
+        self.last_gain = self.payback_checks * self.interval * removable * per_step
+        if due:
+            if self.payback_checks == 0:
+                due = value > self.threshold and removable > 0
+            else:
+                due = self.last_gain > self.rebalance_seconds
+        if rank == 0:
+            logger.debug("measured load imbalance %.4f, noise %.4f over %d steps: a "
+                         "rebalance would save %.3g s against %.3g s%s", value, noise,
+                         window, self.last_gain, self.rebalance_seconds,
+                         ": due" if due else "")
+        return due
+
+    def _window_spread(self) -> float:
+        """The noise of this rank's busy seconds over the window: the
+        standard error of their sum, from the spread of the steps (the
+        median absolute deviation, so that a rare long step, a halo rebuild
+        every rank pays, does not make every imbalance look like noise)."""
+        each = self._busy_each
+        if len(each) < 2:
+            return 0.0
+        values = np.asarray(each)
+        mad = float(np.median(np.abs(values - np.median(values))))
+        return 1.4826 * mad * math.sqrt(values.size)
 
     def _check_by_cost(self) -> None:
         window = self._steps - self._checked_at
@@ -369,18 +508,18 @@ class LoadBalancer:
             self._rebalance_if(self._costs(), self.threshold)
             return
         # Every rank hands busy seconds over, or none does (the solver's choice).
-        mine = self._busy if self._busy_steps else sum(self._seconds.values())
-        due = self.check(mine, min(self.threshold, self.fine_threshold))
-        if due and self.last_imbalance <= self.threshold:
-            # A small imbalance: worth correcting only when the busiest rank
-            # loses more by it over the next payback intervals than a
-            # rebalance takes (per step: an early check's window is short).
-            per_step = self.last_mean / max(window, 1)
-            lost = self.payback_checks * self.interval * self.last_imbalance * per_step
-            due = lost > self.rebalance_seconds
+        if self._busy_steps:
+            # The seconds this rank waited for a core are no work of its own
+            # (another process shared the core); a slowed core's are.
+            self.last_queue_seconds = max(self._queue_now() - self._queue_at, 0.0)
+            mine = max(self._busy - self.last_queue_seconds, 0.0)
+            spread = self._window_spread()
+        else:
+            mine, spread = sum(self._seconds.values()), 0.0
+        due = self.check_measured(mine, spread, window)
         # The checks in a row must find the same rank the busiest (noise on
         # a shared machine picks one at random; a slow core stays slow).
-        busiest = self._busiest_rank()
+        busiest = self._busiest
         if busiest != self._last_busiest:
             self._imbalanced_checks = 0
         self._last_busiest = busiest
