@@ -170,7 +170,8 @@ def main() -> None:
                 print(f"{label:34s}" + "".join(f"{1e3 * v:10.3f}" for v in vals))
         if profiler is not None:
             import pstats
-            pstats.Stats(profiler).sort_stats(os.environ.get("PSPH_PROFILE_SORT", "tottime")).print_stats(args.cprofile)
+            order = os.environ.get("PSPH_PROFILE_SORT", "tottime")
+            pstats.Stats(profiler).sort_stats(order).print_stats(args.cprofile)
 
 
 if __name__ == "__main__":
