@@ -335,3 +335,37 @@ def test_bad_mass_and_h_messages_show_plain_numbers(tmp_path):
     pa.h[4] = 0.0
     with pytest.raises(ValueError, match=r"smoothing length h = 0\.0; it must be positive"):
         solver.setup([pa], [Spring("fluid", omega=2.0)])
+
+
+def test_the_cost_model_counts_with_the_steps_own_binning(tmp_path):
+    """The load balancer's cost model counts neighbours with the binning of
+    the step's last evaluation (no rebuild of its own) while the arrays are
+    as they were binned; a removal (or any resize or reorder) since makes it
+    bin anew, with the right particle count."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(
+        os.path.abspath(__file__))), "examples"))
+    from dam_break import DamBreak2D
+
+    app = DamBreak2D(fname="dam_break")
+    app.setup(["-q", "--no-plot", "-d", str(tmp_path), "--dx", "0.04", "--max-steps", "2",
+               "--disable-output"])
+    app.run()
+    solver = app.solver
+    ae = solver._ae
+    update = ae.update_nnps
+    calls = []
+    ae.update_nnps = lambda: calls.append(1) or update()
+    costs = solver._particle_costs()
+    fluid = next(pa for pa in solver.particles if pa.name == "fluid")
+    assert calls == [], "the cost model rebuilt the neighbour search of the step"
+    assert costs["fluid"].shape == (fluid.num_real_particles,)
+    assert costs["fluid"].min() > 0
+    fluid.remove_particles([0])
+    costs = solver._particle_costs()
+    assert calls == [1], "a removal did not make the cost model bin anew"
+    assert costs["fluid"].shape == (fluid.num_real_particles,)
+    solver._particle_costs()
+    assert calls == [1]

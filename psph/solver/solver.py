@@ -854,10 +854,14 @@ class Solver:
             self.nnps.spatially_order_particles(i)
 
     def _particle_costs(self) -> dict[str, np.ndarray]:
-        """The cost model's per-particle costs of the particles as they are
-        (binned anew: callbacks may have moved them), for the load balancer."""
+        """The cost model's per-particle costs of the particles as they are,
+        for the load balancer. The neighbour search is binned anew only when
+        the arrays changed since its last binning (a removal, a callback);
+        else the step's own binning is counted (the particles have moved
+        since by one stage: a model needs no more)."""
         ae = self._ae
-        ae.update_nnps()
+        if not ae.nnps_is_current():
+            ae.update_nnps()
         return ae.particle_costs()
 
     # -- health ------------------------------------------------------------------------------

@@ -111,6 +111,8 @@ class AccelerationEval:
         self.halo: HaloRefresher | None = None
         self._nnps_index: dict[str, int] = {}
         self._bound: dict[str, tuple[int, int, int]] = {}
+        #: the arrays' state at the neighbour search's last binning
+        self._binned: tuple[tuple[int, int, int], ...] | None = None
         self._params_set = False
         #: seconds spent in compiled passes, per destination array (for load
         #: balancing by measured cost)
@@ -154,6 +156,7 @@ class AccelerationEval:
                              f"differs from the kernel's {self.kernel.radius_scale}")
         self.nnps = nnps
         self._nnps_index = {n: i for i, n in enumerate(names)}
+        self._binned = None
 
     def set_halo(self, halo: HaloRefresher) -> None:
         """The object that refreshes remote/ghost copies: it must have
@@ -213,6 +216,17 @@ class AccelerationEval:
         self.runner.unbind_nnps()
         self.nnps.update()
         self.runner.bind_nnps(self.nnps, self._nnps_index)
+        self._binned = self._arrays_state()
+
+    def _arrays_state(self) -> tuple[tuple[int, int, int], ...]:
+        return tuple((pa.version, pa.num_real_particles, pa.get_number_of_particles())
+                     for pa in self.arrays.values())
+
+    def nnps_is_current(self) -> bool:
+        """Whether the neighbour search was binned with the particles as
+        they are indexed now: no array was resized, replaced or reordered
+        since its last :meth:`update_nnps` (positions may have moved since)."""
+        return self.nnps is not None and self._binned == self._arrays_state()
 
     def compute(self, t: float, dt: float) -> None:
         """Run every group once (iterated groups until they converge)."""
