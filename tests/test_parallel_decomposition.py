@@ -248,3 +248,31 @@ def test_later_narrowing_steps_bin_only_the_candidates(monkeypatch):
     assert sum(binned[1:]) < 0.2 * n, binned
     left = w[dec.owner_of(pos) == 0].sum()
     assert abs(left - 0.5 * w.sum()) <= 1e-9 * w.sum() + w.max()
+
+
+class _CountingComm(SerialCommunicator):
+    """A one-rank communicator that counts its allreduces by operation."""
+
+    def __init__(self):
+        super().__init__()
+        self.ops = []
+
+    def allreduce(self, value, op="sum"):
+        self.ops.append(op)
+        return super().allreduce(value, op)
+
+
+@pytest.mark.parametrize("nparts", [2, 3, 4])
+def test_the_root_extent_is_reduced_once(nparts):
+    """The global bounding box is the root node's extent: one "min"
+    allreduce gives both (a second one, for the root, cost a collective per
+    rebalance), and the deeper levels reduce their own; the parts still
+    tile the box and balance."""
+    rng = np.random.default_rng(5)
+    pts = rng.random((3000, 2)) * [1.0, 2.0]
+    comm = _CountingComm()
+    dec = recursive_coordinate_bisection(comm, pts, 2, nparts=nparts)
+    levels = int(np.ceil(np.log2(nparts)))
+    assert comm.ops.count("min") == levels, comm.ops
+    assert tiling_problems(dec, pts) == []
+    assert dec.imbalance < 0.01

@@ -205,7 +205,7 @@ def recursive_coordinate_bisection(comm: Communicator, positions: Any, dim: int,
             break
         depth += 1
         axis, cut = _cut_level(comm, tree, active, pos, w, pnode, bins, max_iter, tol,
-                               root_extent=local if depth == 1 else None)
+                               root_extent=ext if depth == 1 else None)
         children = tree.split(active, axis, cut)
         # Move each particle of a split node to its child.
         if depth == 1:
@@ -306,8 +306,8 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
                tol: float, root_extent: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
     """Axis and cut coordinate of every node in ``active``, found together
-    (``root_extent``: at the root, this rank's min and -max of each
-    coordinate, known already)."""
+    (``root_extent``: at the root, the min and -max of each coordinate over
+    all ranks, known already)."""
     dim = tree.dim
     m = len(active)
     if root_extent is not None:
@@ -324,7 +324,7 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
     # Extent of each node's particles (min and -max in one allreduce).
     ext = np.full((m, 2 * dim), np.inf)
     if root_extent is not None:
-        ext[0] = root_extent
+        ext[0] = root_extent  # (reduced over the ranks already)
     elif sel.size:
         # Per-node minima over segments of the node-sorted particles
         # (reduceat: np.minimum.at is some 20 times slower), one axis at a
@@ -342,7 +342,8 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
             ext[nodes, d] = np.minimum.reduceat(col, starts)
             ext[nodes, dim + d] = -np.maximum.reduceat(col, starts)
         del ssel, col
-    ext = comm.allreduce(ext, "min")
+    if root_extent is None:
+        ext = comm.allreduce(ext, "min")
     pmin, pmax = ext[:, :dim], -ext[:, dim:]
     has = np.isfinite(pmin[:, 0])
 
