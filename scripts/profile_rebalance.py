@@ -15,7 +15,9 @@ rebalance is timed on every rank (wall seconds):
 - ``balancer (the rest)``: the balancer's own Python and its collectives;
 - ``next step extra``: the step after a rebalance less the median of the
   steps between rebalances (re-binding, the refresh's new layout, the
-  neighbour search over moved memory).
+  neighbour search over moved memory);
+- the wall seconds of the first check's rebalance (the cost model's, from
+  the split by count), for comparison.
 
 Rank 0 prints the medians over the rebalances, one column per rank.
 
@@ -137,6 +139,16 @@ def main() -> None:
         moved.append(sum(s for s, _ in pm.last_migration.values()))
         after_at.append(solver.iteration)
 
+    # (every rebalance's wall seconds, the first check's included)
+    every: list[float] = []
+    inner = balancer._rebalance
+
+    def timed_rebalance(weights: Any) -> None:
+        t0 = time.perf_counter()
+        inner(weights)
+        every.append(time.perf_counter() - t0)
+
+    balancer._rebalance = timed_rebalance
     solver.add_pre_step_callback(pre_step)
     solver.add_post_step_callback(post_step)
     solver.max_steps = args.warmup + args.rebalances * (args.gap + 1) + 2
@@ -157,6 +169,7 @@ def main() -> None:
         rows[lb_] for lb_ in labels if lb_ in rows)
     rows["next step extra"] = float(np.median(after)) - normal
     rows["step (median)"] = normal
+    rows["first check's rebalance (wall)"] = every[0] if len(every) > len(total) else 0.0
     rows["particles sent"] = float(np.median(moved))
     gathered = comm.allgather(rows)
     if comm.rank == 0:
