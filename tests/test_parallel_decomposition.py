@@ -276,3 +276,24 @@ def test_the_root_extent_is_reduced_once(nparts):
     assert comm.ops.count("min") == levels, comm.ops
     assert tiling_problems(dec, pts) == []
     assert dec.imbalance < 0.01
+
+
+@pytest.mark.parametrize("nparts", [2, 3])
+def test_a_lattice_column_is_not_narrowed_to_max_iter(nparts):
+    """On a lattice the particles of a column share their coordinate along
+    the cut: once the bracket holds one column no narrowing splits it, and
+    the bisection stops (one extent reduction) instead of narrowing to
+    ``max_iter``; the split is still the best the columns allow (each part
+    within half a column's weight of its share)."""
+    nx, ny = 201, 50
+    x, y = np.meshgrid(np.arange(nx) * 0.02, np.arange(ny) * 0.01, indexing="ij")
+    pts = np.c_[x.ravel(), y.ravel()]
+    comm = _CountingComm()
+    dec = recursive_coordinate_bisection(comm, pts, 2, nparts=nparts, max_iter=8)
+    hist_reductions = comm.ops.count("sum") - 1  # (the last: the parts' weights)
+    levels = int(np.ceil(np.log2(nparts)))
+    assert hist_reductions <= 4 * levels, comm.ops
+    assert tiling_problems(dec, pts) == []
+    column = ny
+    share = nx * ny / nparts
+    assert np.all(np.abs(dec.part_weights - share) <= column / 2 + 1e-9), dec.part_weights

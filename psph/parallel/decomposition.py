@@ -396,10 +396,33 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
         done |= ~(b > a)
         if done.all():
             break
+        # A node whose bracket's weight all fell in the chosen bin may hold
+        # particles of one coordinate only there (a lattice's column): no
+        # narrowing splits them, and the bin's edges, weighed already, are
+        # the best cuts (a bracket that never splits ran to max_iter).
+        single = ~done & (np.count_nonzero(hist[:, 1:bins + 1], axis=1) == 1)
         cand, cnid = _in_chosen_bin(cand, cnid, k, np.where(done, -2, jj))
+        if single.any():
+            done |= single & _one_coordinate(comm, pos, cand, cnid, axis, m)
+            if done.all():
+                break
     # Empty nodes are cut through the middle of their box.
     cut = np.where(total > 0, best_cut, mid)
     return axis, cut
+
+
+def _one_coordinate(comm: Communicator, pos: np.ndarray, cand: np.ndarray,
+                    cnid: np.ndarray, axis: np.ndarray, m: int) -> np.ndarray:
+    """Per node, whether its candidates ``cand`` (of nodes ``cnid``) have
+    one coordinate along the node's axis on every rank (collective: one
+    allreduce of the extents; a node without candidates counts as one)."""
+    ext = np.full((m, 2), np.inf)
+    if cand.size:
+        x = _coordinates(pos, cand, axis[cnid])
+        np.minimum.at(ext[:, 0], cnid, x)
+        np.minimum.at(ext[:, 1], cnid, -x)
+    ext = comm.allreduce(ext, "min")
+    return ~(ext[:, 0] < -ext[:, 1])
 
 
 #: particles binned at once by :func:`_histogram` (bounds its temporaries,
