@@ -942,3 +942,34 @@ def test_pysph_s_per_array_helpers():
         pa.update_min_max()
     with pytest.raises(NotImplementedError, match="no OpenCL or CUDA"):
         pa.set_device_helper(None)
+
+
+def test_resizing_its_own_views_looks_up_no_addresses(monkeypatch):
+    """A resize finds each property's buffer by the view it cut from it
+    (no address of any array looked up: that cost some 3 us a property, 30
+    properties an array, at every halo rebuild and migration); a copy or a
+    pickle, whose views are copies, checks addresses again and keeps its
+    own values."""
+    import psph.base.particle_array as module
+
+    pa = ParticleArray("a", x=np.arange(6.0), v={"data": np.arange(12.0), "stride": 2})
+    pa.extend(40)  # (buffers with room, the properties views cut from them)
+    pa.resize(10)
+    looked_up = []
+    owner = module.storage_owner
+    monkeypatch.setattr(module, "storage_owner", lambda a: looked_up.append(1) or owner(a))
+    pa.resize(30)
+    pa.resize(8)
+    assert looked_up == []
+    np.testing.assert_array_equal(pa.properties["x"][:6], np.arange(6.0))
+    np.testing.assert_array_equal(pa.properties["v"][:12], np.arange(12.0))
+    for other in (pickle.loads(pickle.dumps(pa)), copy.deepcopy(pa)):
+        other.properties["x"][0] = 42.0
+        other.resize(20)
+        other.resize(5)
+        assert other.properties["x"][0] == 42.0 and pa.properties["x"][0] == 0.0
+        np.testing.assert_array_equal(other.properties["v"][:10], np.arange(10.0))
+    # A property replaced by the user is not taken for the buffer's view.
+    pa.properties["x"] = np.full(8, 7.0)
+    pa.resize(12)
+    np.testing.assert_array_equal(pa.properties["x"][:8], np.full(8, 7.0))

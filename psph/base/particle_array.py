@@ -53,7 +53,7 @@ DEFAULT_OUTPUT = ["x", "y", "z", "u", "v", "w", "rho", "m", "h", "p", "pid", "gi
 # these first, or they are keyword arguments of the constructor.
 _INSTANCE_ATTRS = {"name", "properties", "stride", "default_values", "constants",
                    "output_property_arrays", "lb_props", "num_real_particles", "_version",
-                   "version", "_spare"}
+                   "version", "_spare", "_views"}
 
 #: Spare room a property's buffer gets when it grows, as a fraction of the
 #: size asked for (amortised growth: n appends copy O(n) values in all).
@@ -222,6 +222,9 @@ class ParticleArray:
         # Property name -> the buffer (with spare room) its array is the
         # prefix view of; see _set_count.
         d["_spare"] = {}
+        # Property name -> the prefix view of its buffer that _set_count
+        # made (the property while it is that object: no address to check).
+        d["_views"] = {}
         d["num_real_particles"] = 0
 
         specs = {pname: self._normalise_spec(pname, spec) for pname, spec in props.items()}
@@ -300,6 +303,17 @@ class ParticleArray:
         if name in _INSTANCE_ATTRS or name in _INIT_KEYWORDS or hasattr(ParticleArray, name):
             raise ValueError(f"ParticleArray {self.name!r}: {name!r} cannot be a {kind} "
                              "name, it is an attribute or method of ParticleArray")
+
+    def __getstate__(self) -> dict[str, Any]:
+        # (a pickled view is a copy: the views kept by _set_count would no
+        # longer be views of their buffers)
+        state = dict(self.__dict__)
+        state["_views"] = {}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state.setdefault("_views", {})
+        self.__dict__.update(state)
 
     # -- attribute access -----------------------------------------------------
     def __getattr__(self, name: str) -> Any:
@@ -451,6 +465,7 @@ class ParticleArray:
                 )
         self.properties[name] = arr
         self._spare[name] = arr  # its own storage: room to shrink into
+        self._views.pop(name, None)
         self.stride[name] = stride
         self.default_values[name] = dtype.type(0).item() if default is None else default
         self._bump()
@@ -481,6 +496,7 @@ class ParticleArray:
         if name in BOOKKEEPING:
             raise ValueError(f"ParticleArray {self.name!r}: cannot remove {name!r}")
         self._spare.pop(name, None)
+        self._views.pop(name, None)
         self._check_props([name])
         del self.properties[name], self.stride[name], self.default_values[name]
         if name in self.output_property_arrays:
@@ -751,8 +767,12 @@ class ParticleArray:
     def _buffer_of(self, pname: str, arr: np.ndarray) -> np.ndarray | None:
         """The spare-room buffer ``arr`` is the prefix view of, if any."""
         buf: np.ndarray | None = self._spare.get(pname)
-        if buf is None or (arr is not buf and storage_owner(arr) is not storage_owner(buf)) \
-                or (arr.size and arr.ctypes.data != buf.ctypes.data):
+        if buf is None:
+            return None
+        if arr is buf or arr is self._views.get(pname):
+            return buf  # (the buffer itself, or the view cut from it here)
+        if storage_owner(arr) is not storage_owner(buf) or \
+                (arr.size and arr.ctypes.data != buf.ctypes.data):
             return None
         return buf
 
@@ -780,13 +800,13 @@ class ParticleArray:
                 buf = arr  # shrinking a plain array: its own storage is the room
                 self._spare[pname] = buf
             if buf is not None and buf.size >= need:
-                self.properties[pname] = buf[:need]
+                self.properties[pname] = self._views[pname] = buf[:need]
                 continue
             room = count + int(SPARE * count) + 16 if spare else count
             fresh = new_buffer(room * s, arr.dtype)  # (placed apart in the cache)
             fresh[:keep * s] = arr[:keep * s]
             self._spare[pname] = fresh
-            self.properties[pname] = fresh[:need]
+            self.properties[pname] = self._views[pname] = fresh[:need]
         self._bump()
 
     def resize(self, count: int) -> None:
