@@ -313,6 +313,38 @@ def test_restart_from_another_scenes_file_names_the_scene_first(tmp_path):
     assert not (tmp_path / "b" / "traced_2.hdf5").exists()
 
 
+class OptionalTracerShear(SharedShear):
+    """The shared shear whose option ``--tracer`` adds a property, as another
+    wall model adds the wall's properties."""
+
+    def add_user_options(self, group):
+        super().add_user_options(group)
+        group.add_argument("--tracer", action="store_true")
+
+    def create_particles_share(self, share):
+        (fluid,) = super().create_particles_share(share)
+        if self.options.tracer:
+            fluid.add_property("tracer")
+        return [fluid]
+
+
+def test_restart_with_another_option_that_changes_the_arrays_names_the_option(tmp_path):
+    """The file was made by this scene with another option, which gave it
+    other properties: the error names the option with its two values, not
+    only the property it lacks."""
+    from psph.solver.io import RestartMismatchError
+
+    OptionalTracerShear(fname="shear").run(BASE + ["-d", str(tmp_path / "a")])
+    restart = str(tmp_path / "a" / "shear_2.hdf5")
+    with pytest.raises(RestartMismatchError) as err:
+        OptionalTracerShear(fname="shear").run(BASE + ["--tracer", "-d", str(tmp_path / "b"),
+                                                       "--restart", restart])
+    assert str(err.value) == (
+        f"restart file {restart!r} (it was made with other options: option 'tracer': False "
+        "in the file, True now): array 'fluid' lacks property 'tracer'")
+    assert not (tmp_path / "b" / "shear_2.hdf5").exists()
+
+
 class ProbedShear(PeriodicShear):
     """The periodic shear with a pressure probe (a series file beside the
     outputs) and products of its own under fixed names."""

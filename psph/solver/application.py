@@ -1060,7 +1060,8 @@ class Application:
         written_by = scene.get("application") if isinstance(scene, dict) else None
         this = type(self).__name__
         cause = (f" (it was written by the scene {written_by!r}, this run is {this!r})"
-                 if written_by is not None and written_by != this else "")
+                 if written_by is not None and written_by != this else
+                 self._restart_option_differences(parameters))
         names = [pa.name for pa in self.particles]
         missing = [n for n in names if n not in loaded]
         if missing:
@@ -1079,6 +1080,17 @@ class Application:
                                    if p in new.properties])
             out.append(new)
         return out
+
+    def _restart_option_differences(self, parameters: dict[str, Any] | None) -> str:
+        """The scene options in which a restart file of this scene differs
+        from this run, as a note for an error (empty when none differ): a
+        file made with another option (such as another wall model) lacks
+        arrays or properties, and the option is the cause to name."""
+        if self.solver is None or not isinstance((parameters or {}).get("scene"), dict):
+            return ""
+        diffs = [d for d in io.restart_mismatches(parameters, self._scene_record())
+                 if d.startswith("option ")]
+        return f" (it was made with other options: {'; '.join(diffs)})" if diffs else ""
 
     def _apply_options(self, solver: Solver) -> None:
         o = self.options
