@@ -40,7 +40,30 @@ SCRIPTS = {
         comm.barrier()
         print("not reached", flush=True)
     """,
+    # rank 1 raises after importing psph's application module, before any
+    # set-up (so before it used MPI at all); rank 0 goes on to a collective
+    "before_setup": """
+        import os
+        from psph.solver.application import Application  # noqa: F401
+        rank = int(os.environ.get("PMI_RANK") or os.environ["OMPI_COMM_WORLD_RANK"])
+        if rank == 1:
+            raise RuntimeError("boom on purpose")
+        from psph.parallel import get_communicator
+        get_communicator().barrier()
+        print("not reached", flush=True)
+    """,
 }
+
+#: rank 1 leaves with sys.exit(0) before any set-up (before it used MPI)
+EXIT_BEFORE_SETUP = """
+    import os, sys
+    from psph.solver.application import Application  # noqa: F401
+    if int(os.environ.get("PMI_RANK") or os.environ["OMPI_COMM_WORLD_RANK"]) == 1:
+        sys.exit(0)
+    from psph.parallel import get_communicator
+    get_communicator().barrier()
+    print("not reached", flush=True)
+"""
 
 
 def clean_env():
@@ -60,6 +83,20 @@ def test_failure_on_one_rank_ends_the_job(tmp_path, how):
     assert out.returncode != 0, text
     assert "psph: rank 1 of 2 failed: RuntimeError: boom on purpose" in out.stderr, text
     assert "Traceback" in out.stderr, text
+    assert "not reached" not in out.stdout, text
+
+
+def test_an_exit_on_one_rank_before_set_up_ends_the_job(tmp_path):
+    """MPI starts when psph's application module is imported, so the other
+    ranks' watchdog sees a rank that left before it set anything up (it
+    used to leave them waiting in MPI's start-up forever)."""
+    script = tmp_path / "leave.py"
+    script.write_text(textwrap.dedent(EXIT_BEFORE_SETUP))
+    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
+                         capture_output=True, text=True, timeout=30, cwd=tmp_path)
+    text = out.stdout + out.stderr
+    assert out.returncode != 0, text
+    assert "but rank 1 has exited" in out.stderr, text
     assert "not reached" not in out.stdout, text
 
 

@@ -31,7 +31,7 @@ from contextlib import contextmanager
 from types import TracebackType
 from typing import Iterator
 
-from .communicator import Communicator, get_communicator
+from .communicator import Communicator, get_communicator, launched_by_mpi
 
 
 def failure_message(comm: Communicator, exc_type: type[BaseException],
@@ -116,7 +116,40 @@ def install_abort_on_exception(comm: Communicator | None = None) -> None:
             return
         comm.abort(failure_message(comm, exc_type, exc, tb), 1)
 
+    hook.psph_previous = previous  # type: ignore[attr-defined]
+    hook.psph_abort_comm = comm  # type: ignore[attr-defined]
     sys.excepthook = hook
+
+
+def guard_from_start() -> None:
+    """Under an MPI launcher, start MPI and end the whole job on a rank's
+    uncaught exception from the moment psph's application module is
+    imported, not only once :meth:`Application.setup` runs.
+
+    Before, a rank that failed between ``import`` and ``setup()`` (an import
+    that fails on one node, a scene's ``initialize()``, the script's own
+    module-level code) left without starting MPI, and the other ranks waited
+    for it in MPI's start-up forever, with nothing printed. Started here on
+    every rank, MPI lets the failing rank end the job (this hook), and a rank
+    that leaves with ``sys.exit`` is seen by the others' collective watchdog.
+    Nothing happens in a process that no launcher started or with
+    ``PSPH_NO_MPI=1``; a run whose application is given a one-rank
+    communicator takes the hook away again (:func:`drop_start_guard`).
+    """
+    if not launched_by_mpi():
+        return
+    comm = get_communicator()
+    if comm.is_parallel and getattr(sys.excepthook, "psph_abort_comm", None) is not comm:
+        install_abort_on_exception(comm)
+        sys.excepthook.psph_start_guard = True  # type: ignore[attr-defined]
+
+
+def drop_start_guard() -> None:
+    """Take away the hook of :func:`guard_from_start` (a run on a one-rank
+    communicator inside a larger job: its failure is its own)."""
+    hook = sys.excepthook
+    if getattr(hook, "psph_start_guard", False):
+        sys.excepthook = hook.psph_previous  # type: ignore[attr-defined]
 
 
 @contextmanager

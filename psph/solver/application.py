@@ -59,6 +59,7 @@ import numpy as np
 from ..base import kernels as kernels_module
 from ..base.particle_array import ParticleArray
 from ..parallel.communicator import Communicator, SerialCommunicator, get_communicator
+from ..parallel.guard import guard_from_start as _guard_from_start
 from . import io
 from .share import Share
 from .solver import Solver
@@ -67,6 +68,11 @@ if TYPE_CHECKING:
     from ..parallel.manager import ParallelManager
 
 logger = logging.getLogger("psph")
+
+# Under mpiexec, MPI starts here on every rank, so that a rank failing
+# before setup() ends the job instead of leaving the others waiting in MPI's
+# start-up (psph.parallel.guard.guard_from_start).
+_guard_from_start()
 
 
 class UndeclaredProductWarning(UserWarning):
@@ -758,7 +764,11 @@ class Application:
             install_parallel_reducer(self.comm)
         if self.comm.size > 1:
             from ..parallel.guard import install_abort_on_exception
-            install_abort_on_exception(self.comm)
+            if getattr(sys.excepthook, "psph_abort_comm", None) is not self.comm:
+                install_abort_on_exception(self.comm)
+        else:
+            from ..parallel.guard import drop_start_guard
+            drop_start_guard()
         # A crash in compiled code (a segmentation fault: an equation that
         # indexes past an array, a C library) prints where Python was, on the
         # rank that crashed, before the process dies (and the launcher ends
