@@ -241,6 +241,38 @@ def test_restart_does_not_create_the_scene(tmp_path):
         assert (_final_state(again)[prop] == want).all(), prop
 
 
+def test_a_restarted_run_reports_its_part_and_the_whole_wall_time(tmp_path, caplog,
+                                                                   monkeypatch):
+    """The wall time of a restarted run is the restarted part's: its summary
+    says so and gives the whole run's too (the earlier part's, which every
+    output file records, plus this one's); the info file has both."""
+    from psph.solver.io import load
+    from psph.solver.scene import Scene
+
+    PeriodicShear(fname="shear").run(BASE + ["-d", str(tmp_path)])
+    before = load(str(tmp_path / "shear_2.hdf5"))["solver_data"]["wall_time"]
+    first = json.loads((tmp_path / "shear.info").read_text())
+    assert 0.0 < before <= first["wall_time"] == first["wall_time_total"]
+    # (a run's logger does not propagate: the capture listens to it directly)
+    monkeypatch.setattr(logging.getLogger("psph"), "handlers",
+                        [*logging.getLogger("psph").handlers, caplog.handler])
+    again = PeriodicShear(fname="shear")
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="psph"):
+        again.run(BASE + ["-d", str(tmp_path / "b"), "--restart",
+                          str(tmp_path / "shear_2.hdf5")])
+    info = json.loads((tmp_path / "b" / "shear.info").read_text())
+    assert info["wall_time_total"] == pytest.approx(before + info["wall_time"], rel=1e-12)
+    said = [m for m in caplog.messages if " steps to t = " in m][-1]
+    assert said.endswith(f"; the restarted part: {before + info['wall_time']:.2f} s in all, "
+                         "with the run before the restart"), said
+    # a scene's summary line, from the run or from its info file
+    again.run_wall = info["wall_time"]
+    note = f" (the restarted part; {info['wall_time_total']:.2f}s in all)"
+    assert Scene.wall_note(again) == note and Scene.wall_note(again, info=info) == note
+    assert Scene.wall_note(again, info=first) == ""
+
+
 def test_periodic_restart_is_bitwise_with_kept_ghosts(tmp_path):
     """The periodic ghosts are kept between rebuilds (the halo skin); a
     restart makes them from the file's state, and so does the run that
@@ -361,6 +393,48 @@ class ProbedShear(PeriodicShear):
                 fh.write(f"{name} of the run to iteration {self.solver.iteration}\n")
 
 
+class _UndeclaredProduct(PeriodicShear):
+    products = ("report.txt",)
+
+    def post_process(self, info_fname):
+        with open(self.product_path("report.txt"), "w") as fh:
+            fh.write("declared")
+        with open(self.product_path("front.csv"), "w") as fh:  # not declared
+            fh.write("not declared")
+
+
+def test_a_product_the_scene_does_not_declare_is_refused_at_set_up(tmp_path):
+    """A product written under a name the code spells out, but not among the
+    scene's products, is an error at set-up, before any step (it was a
+    warning after the whole run), naming the product, the file and line."""
+    import inspect
+
+    from psph.solver.application import UndeclaredProductError
+
+    app = _UndeclaredProduct(fname="undeclared")
+    line = next(i for i, text in enumerate(inspect.getsourcelines(_UndeclaredProduct)[0])
+                if "front.csv" in text) + inspect.getsourcelines(_UndeclaredProduct)[1]
+    with pytest.raises(UndeclaredProductError) as err:
+        app.setup(BASE + ["-d", str(tmp_path)])
+    assert str(err.value).startswith(
+        f"_UndeclaredProduct writes the product file 'front.csv' ({__file__}, line {line}), "
+        "which is not among its products ['report.txt']: add it to the class's 'products'")
+    assert app.solver is None and not list(tmp_path.glob("*.hdf5"))  # no step was made
+
+
+class _Figures(PeriodicShear):
+    def draw(self, fig, n):
+        self.save_figure(fig, "decay.png")
+        self.save_figure(fig, f"decay_{n}.png")  # made at run time: checked when written
+
+
+def test_the_set_up_check_finds_the_figures_too():
+    from psph.solver.application import _named_products
+
+    assert [(name, line) for name, _, line in _named_products(_Figures)] == [
+        ("decay.png", _Figures.draw.__code__.co_firstlineno + 1)]
+
+
 def test_a_run_sets_aside_the_outputs_of_an_earlier_run(tmp_path):
     """A restart from a middle file into its own directory, and a new run in a
     directory that holds a run, neither replace the earlier files nor mix
@@ -416,6 +490,47 @@ def test_a_run_sets_aside_the_outputs_of_an_earlier_run(tmp_path):
     assert sorted(os.listdir(aside)) == sorted(before)
     assert all((aside / n).read_bytes() == before[n] for n in before)  # unchanged
     assert series(aside)[1] == ["shear_0.hdf5", "shear_2.hdf5", "shear_3.hdf5"]
+
+
+class _NamedProducts(ProbedShear):
+    def write_products(self):
+        for name in ("report.txt", "front_1.csv"):
+            with open(self.product_path(name), "w") as fh:
+                fh.write(f"{name} of the run {self.fname}\n")
+
+
+def test_runs_of_other_names_in_one_directory_keep_their_own_products(tmp_path):
+    """Runs given other names (--fname) in the directory of a run: each
+    writes its products under its name, and a new run sets aside its own
+    run's files only, never another run's products or a file named like
+    another run's (run 'front''s probe series matches the pattern
+    'front_*.csv' of the scene's products)."""
+    out = tmp_path / "a"
+
+    def run(*args):
+        app = _NamedProducts(fname="shear")
+        app.run([*BASE[:-4], "--max-steps", "2", "-d", str(out), *args])
+        app.write_products()
+
+    run()
+    run("--fname", "b")
+    run("--fname", "front")
+    mine = {"report.txt": "shear", "front_1.csv": "shear", "b_report.txt": "b",
+            "b_front_1.csv": "b", "front_report.txt": "front", "front_front_1.csv": "front"}
+    for name, owner in mine.items():
+        assert (out / name).read_text().endswith(f" of the run {owner}\n"), name
+    series = (out / "front_probes.csv").read_text()
+    run("--fname", "b")  # sets aside run b's earlier files, only those
+    assert sorted(os.listdir(out / "b_superseded_1")) == [
+        "b.index.hdf", "b.info", "b.xdmf", "b_0.hdf5", "b_2.hdf5", "b_front_1.csv",
+        "b_probes.csv", "b_report.txt"]
+    run()  # the run under the scene's own name: its files, not run front's
+    assert sorted(os.listdir(out / "shear_superseded_1")) == [
+        "front_1.csv", "report.txt", "shear.index.hdf", "shear.info", "shear.xdmf",
+        "shear_0.hdf5", "shear_2.hdf5", "shear_probes.csv"]
+    assert (out / "front_probes.csv").read_text() == series
+    for name, owner in mine.items():
+        assert (out / name).read_text().endswith(f" of the run {owner}\n"), name
 
 
 def test_overwrite_deletes_the_earlier_run_instead(tmp_path):
@@ -567,6 +682,8 @@ def test_ctrl_c_stops_the_run_even_when_python_drops_the_keyboard_interrupt(tmp_
     assert f"interrupted (Ctrl-C) at iteration {app.solver.iteration}" in log
     assert f"the last complete output file is {last} (continue with --restart {last})" in log
     assert "psph: periodic, 64 particles (fluid: 64), " in log  # not "64 (fluid: 64) particles"
+    # each line names psph once: "INFO psph: ...", never "INFO psph: psph: ..."
+    assert " INFO psph: periodic, 64" in log and "psph: psph:" not in log
 
 
 _INTERRUPTED_SCRIPT = """
@@ -586,19 +703,26 @@ class CtrlC(Tool):
 
 class App(PeriodicShear):
     def create_tools(self):
-        return [CtrlC()]
+        return [CtrlC()] if {where!r} == "step" else []
+
+    def post_process(self, info_fname):
+        raise KeyboardInterrupt
 
 if {where!r} == "compile":
     compiler._build = interrupted
-App(fname="periodic").run(sys.argv[1:])
+app = App(fname="periodic")
+app.run(sys.argv[1:])
+app.post_process(app.info_filename)  # as a ported PySPH script does
 """
 
 
-@pytest.mark.parametrize("where", ["compile", "step"])
+@pytest.mark.parametrize("where", ["compile", "step", "post_process"])
 def test_ctrl_c_ends_a_serial_run_with_one_line_and_no_traceback(tmp_path, where):
     """Ctrl-C during the first compile printed a KeyboardInterrupt traceback
-    (and one in the time loop printed one after psph's line); now one line
-    says what was interrupted, and the exit status is SIGINT's."""
+    (and one in the time loop printed one after psph's line, and one in the
+    post_process a ported PySPH script calls after the run its traceback
+    only); now one line says what was interrupted, and the exit status is
+    SIGINT's."""
     import signal
     import subprocess
     import sys
@@ -618,6 +742,10 @@ def test_ctrl_c_ends_a_serial_run_with_one_line_and_no_traceback(tmp_path, where
         assert ("psph: interrupted (Ctrl-C) while compiling the equations; no half-built "
                 "module is kept (the next run compiles them again); no output file was "
                 "written") in said
+    elif where == "post_process":
+        assert said.strip().splitlines()[-1] == (
+            "psph: interrupted (Ctrl-C) while post-processing; the output files it reads "
+            "are unchanged"), said
     else:
         last = tmp_path / "out" / "periodic_2.hdf5"
         assert "psph: interrupted (Ctrl-C) at iteration 2, t = " in said
@@ -670,6 +798,27 @@ def test_pysph_solver_setters_and_set_args(tmp_path, caplog):
         s.load_output("?")
     with pytest.raises(NotImplementedError, match="append_particle_arrrays"):
         s.append_particle_arrrays([])
+
+
+def test_a_pysph_setter_and_its_option_give_the_same_reason(caplog, monkeypatch):
+    """A PySPH setter that changes nothing says why in the words of the
+    command-line option that asks for the same (one text for both)."""
+    from psph.solver.solver import Solver
+    from psph.sph.integrator import PECIntegrator
+    from psph.sph.integrator_step import WCSPHStep
+
+    reasons = {flags[-1]: why for flags, _, why in ACCEPTED_OPTIONS}
+    monkeypatch.setattr(logging.getLogger("psph"), "propagate", True)  # (a run turns it off)
+    s = Solver(dim=2, integrator=PECIntegrator(fluid=WCSPHStep()))
+    for call, option in ((lambda: s.set_output_only_real(False), "--output-dump-remote"),
+                         (lambda: s.set_parallel_output_mode("distributed"),
+                          "--parallel-output-mode"),
+                         (lambda: s.set_output_printing_level(True), "--detailed-output")):
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="psph"):
+            call()
+        said = [m for m in caplog.messages if "changes nothing" in m]
+        assert said and said[0].endswith(f" changes nothing: {reasons[option]}"), (option, said)
     s.barrier()
 
 

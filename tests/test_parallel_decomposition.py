@@ -248,3 +248,52 @@ def test_later_narrowing_steps_bin_only_the_candidates(monkeypatch):
     assert sum(binned[1:]) < 0.2 * n, binned
     left = w[dec.owner_of(pos) == 0].sum()
     assert abs(left - 0.5 * w.sum()) <= 1e-9 * w.sum() + w.max()
+
+
+class _CountingComm(SerialCommunicator):
+    """A one-rank communicator that counts its allreduces by operation."""
+
+    def __init__(self):
+        super().__init__()
+        self.ops = []
+
+    def allreduce(self, value, op="sum"):
+        self.ops.append(op)
+        return super().allreduce(value, op)
+
+
+@pytest.mark.parametrize("nparts", [2, 3, 4])
+def test_the_root_extent_is_reduced_once(nparts):
+    """The global bounding box is the root node's extent: one "min"
+    allreduce gives both (a second one, for the root, cost a collective per
+    rebalance), and the deeper levels reduce their own; the parts still
+    tile the box and balance."""
+    rng = np.random.default_rng(5)
+    pts = rng.random((3000, 2)) * [1.0, 2.0]
+    comm = _CountingComm()
+    dec = recursive_coordinate_bisection(comm, pts, 2, nparts=nparts)
+    levels = int(np.ceil(np.log2(nparts)))
+    assert comm.ops.count("min") == levels, comm.ops
+    assert tiling_problems(dec, pts) == []
+    assert dec.imbalance < 0.01
+
+
+@pytest.mark.parametrize("nparts", [2, 3])
+def test_a_lattice_column_is_not_narrowed_to_max_iter(nparts):
+    """On a lattice the particles of a column share their coordinate along
+    the cut: once the bracket holds one column no narrowing splits it, and
+    the bisection stops (one extent reduction) instead of narrowing to
+    ``max_iter``; the split is still the best the columns allow (each part
+    within half a column's weight of its share)."""
+    nx, ny = 201, 50
+    x, y = np.meshgrid(np.arange(nx) * 0.02, np.arange(ny) * 0.01, indexing="ij")
+    pts = np.c_[x.ravel(), y.ravel()]
+    comm = _CountingComm()
+    dec = recursive_coordinate_bisection(comm, pts, 2, nparts=nparts, max_iter=8)
+    hist_reductions = comm.ops.count("sum") - 1  # (the last: the parts' weights)
+    levels = int(np.ceil(np.log2(nparts)))
+    assert hist_reductions <= 4 * levels, comm.ops
+    assert tiling_problems(dec, pts) == []
+    column = ny
+    share = nx * ny / nparts
+    assert np.all(np.abs(dec.part_weights - share) <= column / 2 + 1e-9), dec.part_weights
