@@ -516,6 +516,37 @@ def test_ranks_that_disagree_on_a_condition_are_an_error(counting_module):
     np.testing.assert_array_equal(arrays[3].k, 1.0)
 
 
+def test_each_decision_of_the_ranks_is_one_agreement_and_keeps_its_message(counting_module):
+    """A group's condition and an iterated group's convergence are agreed
+    by one helper: one agreement (an allreduce under MPI) per decision, none
+    for a group without either; the error names the equations (and the
+    iteration)."""
+    counted = []
+
+    class Counting(_RanksHalo):
+        def every_and_some_rank(self, flag):
+            counted.append(flag)
+            return flag, flag
+
+    ae = AccelerationEval(counting_arrays(), counting_groups(condition=lambda t, dt: True),
+                          KERNEL)
+    assert ae.module is counting_module
+    ae.set_halo(Counting(None))
+    ae.compute(0.0, 0.1)
+    # a: converged at its 4th test; b: 5 tests, stopped by max_iterations; c: tested
+    # from its 3rd run (min_iterations), converged; d: its condition, not iterated
+    assert counted == [False, False, False, True] + [False] * 5 + [True] + [True]
+    ae = AccelerationEval(counting_arrays(), counting_groups(), KERNEL)
+    ae.set_halo(_RanksHalo(True))
+    with pytest.raises(RuntimeError) as err:
+        ae.compute(0.0, 0.1)
+    assert str(err.value) == (
+        "an iterated group (CountIterations) has converged on some MPI ranks and not on "
+        "others (iteration 1): converged() must give the same answer on every rank; combine "
+        "the quantity it tests over the ranks in reduce() "
+        "(psph.base.reduce_array.parallel_reduce_array)")
+
+
 # -- refreshing the copies of other ranks' particles ----------------------------------------
 
 class FakeHalo:

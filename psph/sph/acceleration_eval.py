@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import logging
 from time import perf_counter
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -39,6 +39,17 @@ from . import cost_model
 from .equation import Equation, Group, flatten_groups
 
 logger = logging.getLogger("psph")
+
+#: the errors of ranks that decided differently (:meth:`AccelerationEval._on_every_rank`)
+_NOT_CONVERGED_EVERYWHERE = (
+    "an iterated group ({names}) has converged on some MPI ranks and not on others "
+    "(iteration {iteration}): converged() must give the same answer on every rank; combine "
+    "the quantity it tests over the ranks in reduce() "
+    "(psph.base.reduce_array.parallel_reduce_array)")
+_CONDITION_NOT_EVERYWHERE = (
+    "a group ({names}) would run on some MPI ranks and not on others: its condition(t, dt) "
+    "is true on some ranks only; it must give the same answer on every rank (test t, dt or "
+    "quantities combined over the ranks)")
 
 
 class AccelerationEval:
@@ -227,7 +238,7 @@ class AccelerationEval:
     def _run_group(self, gp: GroupPlan, t: float, dt: float) -> None:
         g = gp.group
         if g.condition is not None and not self._on_every_rank(
-                bool(g.condition(t, dt)), g, "its condition(t, dt) is true"):
+                bool(g.condition(t, dt)), g.all_equations, _CONDITION_NOT_EVERYWHERE):
             return
         if g.pre is not None:
             g.pre()
@@ -269,38 +280,27 @@ class AccelerationEval:
 
     def _converged(self, equations: Sequence[Any], it: int) -> bool:
         """Whether an iterated group stops after iteration ``it``: every
-        equation's ``converged()`` is positive. Under MPI every rank must
-        say the same, or the ranks would run different numbers of passes
-        and meet in different exchanges: a disagreement is an error that
-        names the equations, on every rank at once."""
-        done = all(eq.converged() > 0 for eq in equations)
-        agree = getattr(self.halo, "every_and_some_rank", None)
-        if agree is None:
-            return done
-        everywhere, somewhere = agree(done)
-        if everywhere != somewhere:
-            names = ", ".join(sorted({type(eq).__name__ for eq in equations}))
-            raise RuntimeError(
-                f"an iterated group ({names}) has converged on some MPI ranks and not on "
-                f"others (iteration {it + 1}): converged() must give the same answer on "
-                "every rank; combine the quantity it tests over the ranks in reduce() "
-                "(psph.base.reduce_array.parallel_reduce_array)")
-        return everywhere
+        equation's ``converged()`` is positive, on every MPI rank alike
+        (:meth:`_on_every_rank`)."""
+        return self._on_every_rank(all(eq.converged() > 0 for eq in equations),
+                                   lambda: equations, _NOT_CONVERGED_EVERYWHERE,
+                                   iteration=it + 1)
 
-    def _on_every_rank(self, flag: bool, group: Any, what: str) -> bool:
-        """``flag`` (a group's condition), checked to be the same on every MPI
-        rank: a group run on some ranks only would leave the others waiting
-        in its exchanges."""
+    def _on_every_rank(self, flag: bool, equations: Callable[[], Sequence[Any]],
+                       disagreement: str, **details: Any) -> bool:
+        """``flag`` (a group's condition, an iterated group's convergence),
+        the same on every MPI rank: ranks that decided differently would run
+        different passes and wait in different exchanges, so a disagreement
+        is an error on every rank at once: ``disagreement`` formatted with
+        ``names`` (the class names of ``equations()``) and ``details``. One
+        allreduce under MPI, none in a serial run."""
         agree = getattr(self.halo, "every_and_some_rank", None)
         if agree is None:
             return flag
         everywhere, somewhere = agree(flag)
         if everywhere != somewhere:
-            names = ", ".join(sorted({type(eq).__name__ for eq in group.all_equations()}))
-            raise RuntimeError(
-                f"a group ({names}) would run on some MPI ranks and not on others: {what} "
-                "on some ranks only; it must give the same answer on every rank (test "
-                "t, dt or quantities combined over the ranks)")
+            names = ", ".join(sorted({type(eq).__name__ for eq in equations()}))
+            raise RuntimeError(disagreement.format(names=names, **details))
         return everywhere
 
     def _run_subgroups(self, gp: GroupPlan, t: float, dt: float) -> None:
