@@ -69,3 +69,49 @@ def test_periodic_domain_points_on_the_boundary(method):
     assert u0.shape == (7,) and u1.shape == (7,)
     np.testing.assert_allclose(u0, 1.0, atol=0.05)
     np.testing.assert_allclose(u1, u0, atol=1e-12)
+
+
+def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path):
+    """A user's Interpolator over a periodic run's arrays (a tool after each
+    step) reads the kept periodic ghosts: they must be those of now, with
+    every property (the run keeps on them only what its equations read, and
+    refreshes them when it next needs them). Near the faces it gives what
+    the same interpolation over the real particles alone, with fresh
+    ghosts, gives."""
+    from periodic_app import PeriodicShear
+
+    from psph.base.nnps import DomainManager
+    from psph.solver.tools import Tool
+
+    points = dict(x=np.full(5, 0.01), y=np.linspace(0.1, 0.9, 5))
+    got, want = [], []
+
+    class Sample(Tool):
+        def __init__(self, app):
+            self.app = app
+            self.interp = None
+
+        def post_step(self, solver):
+            fluid = self.app.particles[0]
+            if self.interp is None:
+                self.interp = Interpolator([fluid], **points)
+            else:
+                self.interp.update()
+            got.append([self.interp.interpolate(p) for p in ("au", "u", "p")])
+            real = fluid.extract_particles(np.arange(fluid.num_real_particles))
+            fresh = Interpolator([real], **points, domain_manager=DomainManager(
+                xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0, periodic_in_x=True,
+                periodic_in_y=True))
+            want.append([fresh.interpolate(p) for p in ("au", "u", "p")])
+
+    class Sampled(PeriodicShear):
+        def create_tools(self):
+            return [Sample(self)]
+
+    Sampled(fname="sampled").run(["--nx", "12", "--max-steps", "3", "--disable-output",
+                                  "-q", "--no-progress", "-d", str(tmp_path)])
+    assert len(got) == 3
+    for step, (g, w) in enumerate(zip(got, want)):
+        for name, a, b in zip(("au", "u", "p"), g, w):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(),
+                                       err_msg=f"{name} after step {step + 1}")

@@ -41,6 +41,7 @@ another order).
 from __future__ import annotations
 
 import math
+import weakref
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -57,6 +58,16 @@ def _row_bytes(pa: ParticleArray, names: list[str]) -> np.ndarray:
     """Bytes per particle of each of ``names`` (the compiled row copy's widths)."""
     return np.array([pa.stride[p] * pa.properties[p].dtype.itemsize for p in names],
                     dtype=np.int64)
+
+
+def ghost_maker(pa: ParticleArray) -> "DomainManager | None":
+    """The periodic :class:`DomainManager` that makes the ghosts of ``pa``
+    (the one it was last attached to), or None."""
+    ref = pa.__dict__.get("_ghost_maker")
+    maker = ref() if ref is not None else None
+    if maker is None or not any(p is pa for p in maker.particles):
+        return None
+    return maker
 
 
 class DomainManager:
@@ -188,6 +199,9 @@ class DomainManager:
         self._ghosts = {}
         self._built = None
         self._attached = True
+        for pa in self.particles:
+            # (so that a reader of the arrays finds who makes their ghosts)
+            pa._ghost_maker = weakref.ref(self)
 
     # -- the update --------------------------------------------------------------
     def update(self, rebuild: bool = False) -> None:
@@ -206,6 +220,11 @@ class DomainManager:
             for pa in self.particles:
                 self.refresh(pa.name, self._ghost_props.get(pa.name))
             return
+        self._rebuild(self.radius_scale)
+
+    def _rebuild(self, radius_scale: float) -> None:
+        """Wrap, and make all ghosts anew for a reach of ``radius_scale``
+        times the largest ``h`` (plus the skin)."""
         self._built = None
         self.n_rebuilds += 1
         self._ghosts = {}
@@ -217,7 +236,7 @@ class DomainManager:
             return
         for pa in self.particles:
             self._wrap(pa)
-        self.radius = self._interaction_radius(nreal)
+        self.radius = self._interaction_radius(nreal, radius_scale)
         for d, axis in enumerate(_AXES):
             if self.periodic[d] and self.lengths[d] < 2.0 * self.radius:
                 raise ValueError(
@@ -237,9 +256,30 @@ class DomainManager:
                           [pa.properties[ax][:m].copy() for ax in axes])
                 for pa, m in zip(self.particles, nreal)})
 
-    def _ghosts_hold(self) -> bool:
+    def make_ghosts_current(self, radius_scale: float | None = None) -> None:
+        """Give every ghost all the properties of its original as they are
+        now, as a rebuild would: for readers other than the run's equations
+        (a user's :class:`~psph.tools.interpolator.Interpolator` or
+        :class:`~psph.tools.sph_evaluator.SPHEvaluator`), which may read
+        what kept ghosts do not carry, between updates, with a kernel that
+        reaches ``radius_scale`` times ``h`` (when that is more than the
+        run's). Kept ghosts that still hold every neighbour of that reach
+        are refreshed in place (the run's own next update finds them as it
+        left them); others are made anew, at the positions the run's next
+        update would use, deep enough for both."""
+        if not self._attached or not self.is_periodic:
+            return
+        scale = max(self.radius_scale, radius_scale or 0.0)
+        if self._ghosts_hold(scale):
+            for pa in self.particles:
+                self.refresh(pa.name, None)
+        else:
+            self._rebuild(scale)
+
+    def _ghosts_hold(self, radius_scale: float | None = None) -> bool:
         """Whether the ghosts made last still hold every periodic neighbour
-        (see the module docstring)."""
+        (see the module docstring), of a reach of ``radius_scale`` (default
+        :attr:`radius_scale`) times ``h``."""
         if self._built is None:
             return False
         depth, built = self._built
@@ -263,7 +303,8 @@ class DomainManager:
                 return False
             moved = max(moved, d2)
             hmax = max(hmax, float(highs[0]))
-        return self.radius_scale * hmax + 2.0 * math.sqrt(moved) <= depth
+        scale = self.radius_scale if radius_scale is None else radius_scale
+        return scale * hmax + 2.0 * math.sqrt(moved) <= depth
 
     @staticmethod
     def _ghosts_to_tail(pa: ParticleArray) -> int:
@@ -288,7 +329,7 @@ class DomainManager:
                 v[v >= self.hi[d]] = lo  # round-off of mod near the top face
                 c[out] = v
 
-    def _interaction_radius(self, nreal: Sequence[int]) -> float:
+    def _interaction_radius(self, nreal: Sequence[int], radius_scale: float) -> float:
         hmax = 0.0
         for pa, m in zip(self.particles, nreal):
             h = pa.properties.get("h")
@@ -297,7 +338,7 @@ class DomainManager:
                                "property 'h'")
             if m:
                 hmax = max(hmax, float(np.max(h[:m])))
-        return self.radius_scale * hmax
+        return radius_scale * hmax
 
     def _ghost_sources(self, pa: ParticleArray, m: int, r: float
                        ) -> tuple[np.ndarray, np.ndarray]:

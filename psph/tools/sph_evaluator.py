@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+from ..base.domain_manager import ghost_maker
 from ..base.kernels import Gaussian
 from ..base.nnps import LinkedListNNPS
 from ..base.particle_array import ParticleArray
@@ -57,7 +58,14 @@ class SPHEvaluator:
             self.acceleration_eval.set_halo(domain_manager)
 
     def evaluate(self, t: float = 0.0, dt: float = 0.1) -> None:
-        """Refresh periodic ghosts (if any) and run the equations once."""
+        """Refresh periodic ghosts (if any) and run the equations once.
+
+        Arrays of a periodic run (their ghosts made by the run's domain
+        manager, kept between its updates with only what its equations
+        read) get ghosts of every property as of now first."""
+        makers = {id(m): m for m in map(ghost_maker, self.arrays) if m is not None}
+        for maker in makers.values():
+            maker.make_ghosts_current(self.kernel.radius_scale)
         self.nnps.update_domain()
         self.acceleration_eval.compute(t, dt)
 
