@@ -205,7 +205,7 @@ def recursive_coordinate_bisection(comm: Communicator, positions: Any, dim: int,
             break
         depth += 1
         axis, cut = _cut_level(comm, tree, active, pos, w, pnode, bins, max_iter, tol,
-                               root_extent=local if depth == 1 else None)
+                               root_extent=ext if depth == 1 else None)
         children = tree.split(active, axis, cut)
         # Move each particle of a split node to its child.
         if depth == 1:
@@ -306,8 +306,8 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
                tol: float, root_extent: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
     """Axis and cut coordinate of every node in ``active``, found together
-    (``root_extent``: at the root, this rank's min and -max of each
-    coordinate, known already)."""
+    (``root_extent``: at the root, the min and -max of each coordinate over
+    all ranks, known already)."""
     dim = tree.dim
     m = len(active)
     if root_extent is not None:
@@ -324,7 +324,7 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
     # Extent of each node's particles (min and -max in one allreduce).
     ext = np.full((m, 2 * dim), np.inf)
     if root_extent is not None:
-        ext[0] = root_extent
+        ext[0] = root_extent  # (reduced over the ranks already)
     elif sel.size:
         # Per-node minima over segments of the node-sorted particles
         # (reduceat: np.minimum.at is some 20 times slower), one axis at a
@@ -342,7 +342,8 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
             ext[nodes, d] = np.minimum.reduceat(col, starts)
             ext[nodes, dim + d] = -np.maximum.reduceat(col, starts)
         del ssel, col
-    ext = comm.allreduce(ext, "min")
+    if root_extent is None:
+        ext = comm.allreduce(ext, "min")
     pmin, pmax = ext[:, :dim], -ext[:, dim:]
     has = np.isfinite(pmin[:, 0])
 
@@ -395,10 +396,33 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
         done |= ~(b > a)
         if done.all():
             break
+        # A node whose bracket's weight all fell in the chosen bin may hold
+        # particles of one coordinate only there (a lattice's column): no
+        # narrowing splits them, and the bin's edges, weighed already, are
+        # the best cuts (a bracket that never splits ran to max_iter).
+        single = ~done & (np.count_nonzero(hist[:, 1:bins + 1], axis=1) == 1)
         cand, cnid = _in_chosen_bin(cand, cnid, k, np.where(done, -2, jj))
+        if single.any():
+            done |= single & _one_coordinate(comm, pos, cand, cnid, axis, m)
+            if done.all():
+                break
     # Empty nodes are cut through the middle of their box.
     cut = np.where(total > 0, best_cut, mid)
     return axis, cut
+
+
+def _one_coordinate(comm: Communicator, pos: np.ndarray, cand: np.ndarray,
+                    cnid: np.ndarray, axis: np.ndarray, m: int) -> np.ndarray:
+    """Per node, whether its candidates ``cand`` (of nodes ``cnid``) have
+    one coordinate along the node's axis on every rank (collective: one
+    allreduce of the extents; a node without candidates counts as one)."""
+    ext = np.full((m, 2), np.inf)
+    if cand.size:
+        x = _coordinates(pos, cand, axis[cnid])
+        np.minimum.at(ext[:, 0], cnid, x)
+        np.minimum.at(ext[:, 1], cnid, -x)
+    ext = comm.allreduce(ext, "min")
+    return ~(ext[:, 0] < -ext[:, 1])
 
 
 #: particles binned at once by :func:`_histogram` (bounds its temporaries,
