@@ -100,6 +100,41 @@ def test_an_exit_on_one_rank_before_set_up_ends_the_job(tmp_path):
     assert "not reached" not in out.stdout, text
 
 
+#: --post-process on two ranks: rank 0 takes a while to write its report,
+#: rank 1 has nothing to do
+POST_PROCESS = """
+    import os, time
+    from psph.solver.application import Application
+
+    class Report(Application):
+        def post_process(self, info_fname_or_directory):
+            if self.comm.rank != 0:
+                return
+            time.sleep(1.0)
+            with open(os.path.join(info_fname_or_directory, "report.txt"), "w") as fh:
+                fh.write("done")
+            print("report written", flush=True)
+
+    Report(fname="report").run(["--post-process", "."])
+    print("not reached", flush=True)
+"""
+
+
+def test_post_process_on_ranks_ends_after_rank_0_has_written(tmp_path):
+    """PySPH's --post-process stops every rank after post_process, as a
+    collective exit: rank 1, done at once, used to end the whole job (MPI
+    Abort) while rank 0 was still writing its report."""
+    script = tmp_path / "report.py"
+    script.write_text(textwrap.dedent(POST_PROCESS))
+    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
+                         capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    text = out.stdout + out.stderr
+    assert out.returncode == 0, text
+    assert (tmp_path / "report.txt").read_text() == "done", text
+    assert "report written" in out.stdout and "not reached" not in out.stdout, text
+    assert "sys.exit" not in out.stderr and "Abort" not in out.stderr, text
+
+
 def test_serial_guard_reraises():
     comm = SerialCommunicator()
     with pytest.raises(KeyError, match="x"):

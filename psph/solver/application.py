@@ -823,9 +823,15 @@ class Application:
         if o.fname:
             self.fname = o.fname
         if post_process and o.post_process:
-            # PySPH's --post-process: analyse an earlier run and stop.
+            # PySPH's --post-process: analyse an earlier run and stop. Every
+            # rank stops here, and none before the others are done: a plain
+            # SystemExit on a rank whose post_process returns at once (rank >
+            # 0) ended the whole job while rank 0 was still writing.
+            from ..parallel.guard import CollectiveExit
             self.post_process(o.post_process)
-            raise SystemExit(0)
+            if self.comm.size > 1:
+                self.comm.barrier()
+            raise CollectiveExit(0)
         if self.scheme is not None:
             self.scheme.consume_user_options(o)
         self.consume_user_options()
