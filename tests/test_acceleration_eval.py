@@ -761,3 +761,43 @@ def test_group_of_groups_errors():
         Group([Group([E.CountIterations("a")]), E.CountIterations("a")])
     with pytest.raises(TypeError, match="one level deep"):
         Group([Group([Group([E.CountIterations("a")])])])
+
+
+_CRASHING_PASS = """
+import numpy as np
+from psph.base.utils import get_particle_array
+from psph.sph.equation import Equation, Group
+from psph.tools.sph_evaluator import SPHEvaluator
+
+class Harmless(Equation):
+    def initialize(self, d_idx, d_p):
+        d_p[d_idx] = 0.0
+
+class WritesFarAway(Equation):
+    def loop(self, d_idx, s_idx, d_p, WIJ):
+        d_p[d_idx + 1000000000] += WIJ  # far outside the array: a segmentation fault
+
+fluid = get_particle_array(name="fluid", x=np.arange(8.0), y=np.zeros(8), h=1.5, m=1.0,
+                           rho=1.0)
+SPHEvaluator([fluid], [Group([Harmless("fluid", None)]),
+                       Group([WritesFarAway("fluid", ["fluid"])])], dim=2).evaluate()
+"""
+
+
+def test_a_crash_in_a_compiled_pass_names_the_pass_its_group_and_equations(tmp_path):
+    """The fatal message of a crash inside compiled code said where Python
+    was (the evaluator's loop over the passes), not which pass: now the
+    innermost frame is the pass, named with its group, array and equations."""
+    import re
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / "crashing_pass.py"
+    script.write_text(_CRASHING_PASS)
+    run = subprocess.run([sys.executable, "-X", "faulthandler", str(script)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == -signal.SIGSEGV, run.stderr
+    frames = [line.strip() for line in run.stderr.splitlines() if line.strip().startswith("File")]
+    assert re.fullmatch(r'File ".*acceleration_eval\.py", line \d+ in psph pass_\d+ '
+                        r"\(group 1 fluid: WritesFarAway\)", frames[0]), run.stderr

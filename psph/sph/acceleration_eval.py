@@ -25,6 +25,7 @@ build=False)`` plans and writes the source without compiling it (what
 from __future__ import annotations
 
 import logging
+import types
 from time import perf_counter
 from typing import Any, Callable, Mapping, Sequence
 
@@ -50,6 +51,18 @@ _CONDITION_NOT_EVERYWHERE = (
     "a group ({names}) would run on some MPI ranks and not on others: its condition(t, dt) "
     "is true on some ranks only; it must give the same answer on every rank (test t, dt or "
     "quantities combined over the ranks)")
+
+
+def _named_call(run: Callable[[float, float], Any], name: str) -> Callable[[float, float], Any]:
+    """``run`` called through a Python frame named ``name``: a crash inside
+    the compiled pass (a segmentation fault, say) makes :mod:`faulthandler`
+    print that frame, so the fatal message names the pass, its group and
+    its equations. One frame more per pass, nothing else (docs/performance.md
+    has its cost on the dam break's step)."""
+    def call(t: float, dt: float) -> Any:
+        return run(t, dt)
+    code = call.__code__.replace(co_name=name, co_qualname=name)
+    return types.FunctionType(code, call.__globals__, name, None, call.__closure__)
 
 
 class AccelerationEval:
@@ -336,9 +349,20 @@ class AccelerationEval:
             self._calls_runner, self._calls = runner, {}
         calls = self._calls.get(key)
         if calls is None:
-            calls = self._calls[key] = [(getattr(runner, p.name), p.dest,
-                                         self.plan.refreshes.get(p.index)) for p in passes]
+            calls = self._calls[key] = [
+                (_named_call(getattr(runner, p.name), self._describe(p)), p.dest,
+                 self.plan.refreshes.get(p.index)) for p in passes]
         return calls
+
+    def _describe(self, p: Any) -> str:
+        """What a pass evaluates, as a fatal error's traceback names it:
+        ``psph pass_3 (group 2 fluid: MomentumEquation, XSPHCorrection)``."""
+        names = []
+        for call in p.all_calls():
+            name = type(self.plan.objects[call.obj_index]).__name__
+            if name not in names:
+                names.append(name)
+        return f"psph {p.name} ({p.label}: {', '.join(names) or 'no equation'})"
 
     def _refresh_props(self, todo: Mapping[str, Sequence[str]]) -> None:
         """Refresh ``{array: props}`` on the copies (planned after a pass)."""
