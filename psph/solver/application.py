@@ -61,6 +61,7 @@ import numpy as np
 from ..base import kernels as kernels_module
 from ..base.particle_array import ParticleArray
 from ..parallel.communicator import Communicator, SerialCommunicator, get_communicator
+from ..parallel.guard import guard_from_start as _guard_from_start
 from . import io
 from .share import Share
 from .solver import OUTPUT_SETTINGS_WITHOUT_EFFECT, Solver
@@ -69,6 +70,11 @@ if TYPE_CHECKING:
     from ..parallel.manager import ParallelManager
 
 logger = logging.getLogger("psph")
+
+# Under mpiexec, MPI starts here on every rank, so that a rank failing
+# before setup() ends the job instead of leaving the others waiting in MPI's
+# start-up (psph.parallel.guard.guard_from_start).
+_guard_from_start()
 
 
 class UndeclaredProductWarning(UserWarning):
@@ -870,7 +876,11 @@ class Application:
             install_parallel_reducer(self.comm)
         if self.comm.size > 1:
             from ..parallel.guard import install_abort_on_exception
-            install_abort_on_exception(self.comm)
+            if getattr(sys.excepthook, "psph_abort_comm", None) is not self.comm:
+                install_abort_on_exception(self.comm)
+        else:
+            from ..parallel.guard import drop_start_guard
+            drop_start_guard()
         # A crash in compiled code (a segmentation fault: an equation that
         # indexes past an array, a C library) prints where Python was, on the
         # rank that crashed, before the process dies (and the launcher ends
@@ -1176,7 +1186,8 @@ class Application:
         written_by = scene.get("application") if isinstance(scene, dict) else None
         this = type(self).__name__
         cause = (f" (it was written by the scene {written_by!r}, this run is {this!r})"
-                 if written_by is not None and written_by != this else "")
+                 if written_by is not None and written_by != this else
+                 self._restart_option_differences(parameters))
         names = [pa.name for pa in self.particles]
         missing = [n for n in names if n not in loaded]
         if missing:
@@ -1195,6 +1206,17 @@ class Application:
                                    if p in new.properties])
             out.append(new)
         return out
+
+    def _restart_option_differences(self, parameters: dict[str, Any] | None) -> str:
+        """The scene options in which a restart file of this scene differs
+        from this run, as a note for an error (empty when none differ): a
+        file made with another option (such as another wall model) lacks
+        arrays or properties, and the option is the cause to name."""
+        if self.solver is None or not isinstance((parameters or {}).get("scene"), dict):
+            return ""
+        diffs = [d for d in io.restart_mismatches(parameters, self._scene_record())
+                 if d.startswith("option ")]
+        return f" (it was made with other options: {'; '.join(diffs)})" if diffs else ""
 
     def _apply_options(self, solver: Solver) -> None:
         o = self.options
