@@ -1,5 +1,7 @@
 """psph.tools.geometry: lattices in PySPH's order, transforms, overlap removal."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -188,3 +190,16 @@ def test_naca_wing_and_bad_names():
         G.get_naca_wing(0.1, "123")
     with pytest.raises(ValueError, match="'260'"):
         G._get_m_k("260")
+
+
+@pytest.mark.parametrize("func", ["extrude", "get_2d_wall", "get_2d_tank", "get_2d_circle",
+                                  "get_2d_hollow_circle", "get_3d_hollow_cylinder",
+                                  "get_2d_block", "get_3d_sphere", "get_3d_block"])
+@pytest.mark.parametrize("dx", [0, -0.1, float("nan"), None])
+def test_a_bad_spacing_is_an_error_naming_the_function_and_dx(func, dx):
+    """0 divided by zero, a negative or NaN spacing failed inside numpy
+    (about sample counts, or NaN to integer), and nothing named dx."""
+    args = ([0.0], [0.0]) if func == "extrude" else ()
+    with pytest.raises(ValueError, match=rf"^{func}: the particle spacing dx must be a "
+                                         rf"positive finite number, got {re.escape(repr(dx))}$"):
+        getattr(G, func)(*args, dx=dx)

@@ -44,6 +44,20 @@ _ORIGIN2 = (0.0, 0.0)
 _ORIGIN3 = (0.0, 0.0, 0.0)
 
 
+def _check_spacing(func: str, dx: Any) -> None:
+    """An error naming ``func`` unless the spacing ``dx`` is a positive
+    finite number: 0 divided by zero deep inside the lattice, a negative or
+    NaN one failed in numpy with a message about sample counts, and neither
+    said which argument was wrong. The value itself is used unchanged."""
+    try:
+        ok = math.isfinite(float(dx)) and float(dx) > 0.0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{func}: the particle spacing dx must be a positive finite number, "
+                         f"got {dx!r}")
+
+
 def distance(point1: Any, point2: Any = _ORIGIN3) -> float:
     """Euclidean distance between two points."""
     d = np.asarray(point1, dtype=float) - np.asarray(point2, dtype=float)
@@ -78,6 +92,7 @@ def extrude(x: Any, y: Any, dx: float = 0.01, extrude_dist: float = 1.0,
     """Copies of the 2D points ``(x, y)`` on the planes
     ``z = z_center - extrude_dist/2, ... , z_center + extrude_dist/2`` (every
     ``dx``), one plane after the other."""
+    _check_spacing("extrude", dx)
     z = np.arange(z_center - extrude_dist / 2.0, z_center + (extrude_dist + dx) / 2.0, dx)
     x, y = np.asarray(x), np.asarray(y)
     return np.tile(x, len(z)), np.tile(y, len(z)), np.repeat(z, len(x))
@@ -113,6 +128,7 @@ def get_2d_wall(dx: float = 0.01, center: Any = _ORIGIN2, length: float = 1.0,
                 num_layers: int = 1, up: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """A wall along x centred at ``center``, ``num_layers`` rows of
     particles stacked up (``up``) or down from it."""
+    _check_spacing("get_2d_wall", dx)
     x = np.arange(-length / 2.0, length / 2.0 + dx, dx) + center[0]
     sign = 1.0 if up else -1.0
     y = np.concatenate([np.full(len(x), center[1] + sign * i * dx) if i else
@@ -129,6 +145,7 @@ def get_2d_tank(dx: float = 0.05, base_center: Any = _ORIGIN2, length: float = 1
     outside the ``length x height`` box (``outside``) or inside it;
     ``staggered`` shifts every other column by half a spacing; ``top``
     closes the tank."""
+    _check_spacing("get_2d_tank", dx)
     dy = dx
     layers_out = 1 if outside else 0
     if staggered:
@@ -160,6 +177,7 @@ def _grid(r: float, n: int, dim: int) -> list[np.ndarray]:
 def get_2d_circle(dx: float = 0.01, r: float = 0.5, center: Any = _ORIGIN2
                   ) -> tuple[np.ndarray, np.ndarray]:
     """A filled disc of radius ``r`` (the points of a square lattice within it)."""
+    _check_spacing("get_2d_circle", dx)
     x, y = _grid(r, int(2.0 * r / dx) + 1, 2)
     keep = x * x + y * y <= r * r
     return x[keep] + center[0], y[keep] + center[1]
@@ -172,6 +190,7 @@ def get_2d_hollow_circle(dx: float = 0.01, r: float = 1.0, center: Any = _ORIGIN
     circle of radius ``r``.
 
     As in PySPH, the ring is shifted by ``center[0]`` in *both* directions."""
+    _check_spacing("get_2d_hollow_circle", dx)
     outer = r + dx * num_layers
     x, y = _grid(outer, int(2.0 * outer / dx) + 1, 2)
     r2 = x * x + y * y
@@ -187,6 +206,7 @@ def get_3d_hollow_cylinder(dx: float = 0.01, r: float = 0.5, length: float = 1.0
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A hollow cylinder along z (an extruded :func:`get_2d_hollow_circle`)
     with a closed base (a disc) at ``z = center[2] - length/2``."""
+    _check_spacing("get_3d_hollow_cylinder", dx)
     xr, yr = get_2d_hollow_circle(dx, r, center[:2], num_layers, inside)
     x, y, z = extrude(xr, yr, dx, length - dx, center[2] + dx / 2.0)
     xb, yb = get_2d_circle(dx, r, center[:2])
@@ -204,6 +224,7 @@ def get_2d_block(dx: float = 0.01, length: float = 1.0, height: float = 1.0,
                  center: Any = _ORIGIN2) -> tuple[np.ndarray, np.ndarray]:
     """A ``length x height`` rectangle of particles centred at ``center``,
     with particles on its edges (``int(length/dx) + 1`` along x)."""
+    _check_spacing("get_2d_block", dx)
     x, y = _block(dx, (length, height), center)
     return x, y
 
@@ -211,6 +232,7 @@ def get_2d_block(dx: float = 0.01, length: float = 1.0, height: float = 1.0,
 def get_3d_sphere(dx: float = 0.01, r: float = 0.5, center: Any = _ORIGIN3
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A filled ball of radius ``r`` (the points of a cubic lattice within it)."""
+    _check_spacing("get_3d_sphere", dx)
     x, y, z = _grid(r, int(2.0 * r / dx) + 1, 3)
     keep = x * x + y * y + z * z <= r * r
     return x[keep] + center[0], y[keep] + center[1], z[keep] + center[2]
@@ -220,6 +242,7 @@ def get_3d_block(dx: float = 0.01, length: float = 1.0, height: float = 1.0,
                  depth: float = 1.0, center: Any = _ORIGIN3
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A ``length x height x depth`` box of particles centred at ``center``."""
+    _check_spacing("get_3d_block", dx)
     x, y, z = _block(dx, (length, height, depth), center)
     return x, y, z
 
