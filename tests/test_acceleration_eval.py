@@ -516,6 +516,37 @@ def test_ranks_that_disagree_on_a_condition_are_an_error(counting_module):
     np.testing.assert_array_equal(arrays[3].k, 1.0)
 
 
+def test_each_decision_of_the_ranks_is_one_agreement_and_keeps_its_message(counting_module):
+    """A group's condition and an iterated group's convergence are agreed
+    by one helper: one agreement (an allreduce under MPI) per decision, none
+    for a group without either; the error names the equations (and the
+    iteration)."""
+    counted = []
+
+    class Counting(_RanksHalo):
+        def every_and_some_rank(self, flag):
+            counted.append(flag)
+            return flag, flag
+
+    ae = AccelerationEval(counting_arrays(), counting_groups(condition=lambda t, dt: True),
+                          KERNEL)
+    assert ae.module is counting_module
+    ae.set_halo(Counting(None))
+    ae.compute(0.0, 0.1)
+    # a: converged at its 4th test; b: 5 tests, stopped by max_iterations; c: tested
+    # from its 3rd run (min_iterations), converged; d: its condition, not iterated
+    assert counted == [False, False, False, True] + [False] * 5 + [True] + [True]
+    ae = AccelerationEval(counting_arrays(), counting_groups(), KERNEL)
+    ae.set_halo(_RanksHalo(True))
+    with pytest.raises(RuntimeError) as err:
+        ae.compute(0.0, 0.1)
+    assert str(err.value) == (
+        "an iterated group (CountIterations) has converged on some MPI ranks and not on "
+        "others (iteration 1): converged() must give the same answer on every rank; combine "
+        "the quantity it tests over the ranks in reduce() "
+        "(psph.base.reduce_array.parallel_reduce_array)")
+
+
 # -- refreshing the copies of other ranks' particles ----------------------------------------
 
 class FakeHalo:
@@ -730,3 +761,43 @@ def test_group_of_groups_errors():
         Group([Group([E.CountIterations("a")]), E.CountIterations("a")])
     with pytest.raises(TypeError, match="one level deep"):
         Group([Group([Group([E.CountIterations("a")])])])
+
+
+_CRASHING_PASS = """
+import numpy as np
+from psph.base.utils import get_particle_array
+from psph.sph.equation import Equation, Group
+from psph.tools.sph_evaluator import SPHEvaluator
+
+class Harmless(Equation):
+    def initialize(self, d_idx, d_p):
+        d_p[d_idx] = 0.0
+
+class WritesFarAway(Equation):
+    def loop(self, d_idx, s_idx, d_p, WIJ):
+        d_p[d_idx + 1000000000] += WIJ  # far outside the array: a segmentation fault
+
+fluid = get_particle_array(name="fluid", x=np.arange(8.0), y=np.zeros(8), h=1.5, m=1.0,
+                           rho=1.0)
+SPHEvaluator([fluid], [Group([Harmless("fluid", None)]),
+                       Group([WritesFarAway("fluid", ["fluid"])])], dim=2).evaluate()
+"""
+
+
+def test_a_crash_in_a_compiled_pass_names_the_pass_its_group_and_equations(tmp_path):
+    """The fatal message of a crash inside compiled code said where Python
+    was (the evaluator's loop over the passes), not which pass: now the
+    innermost frame is the pass, named with its group, array and equations."""
+    import re
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / "crashing_pass.py"
+    script.write_text(_CRASHING_PASS)
+    run = subprocess.run([sys.executable, "-X", "faulthandler", str(script)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == -signal.SIGSEGV, run.stderr
+    frames = [line.strip() for line in run.stderr.splitlines() if line.strip().startswith("File")]
+    assert re.fullmatch(r'File ".*acceleration_eval\.py", line \d+ in psph pass_\d+ '
+                        r"\(group 1 fluid: WritesFarAway\)", frames[0]), run.stderr
