@@ -133,7 +133,7 @@ def test_small_busy_imbalance_is_corrected_when_worth_it():
     problems = []
     for rebalance_seconds, alternate, want in ((0.01, False, True), (100.0, False, False),
                                                (0.01, True, False)):
-        lb = LoadBalancer(comm, threshold=0.1, interval=1, persistence=2)
+        lb = LoadBalancer(comm, threshold=0.1, interval=1, persistence=2, queue_clock=False)
         calls: list = []
 
         def rebalance(weights, calls=calls):
@@ -202,18 +202,21 @@ def _fed_balancer(comm, busy_of_step, steps, rebalance_seconds=1e-3, queue_of_st
     """A balancer with a balanced model, fed ``busy_of_step(step, rank)``
     busy seconds (pass seconds equal on every rank) for ``steps`` steps,
     each of which waited ``queue_of_step(step, rank)`` seconds for a core
-    (none when not given); returns it and the steps at which it
-    rebalanced."""
-    waited = [0.0]
+    (none when not given) and took the largest busy seconds of all ranks in
+    wall time; returns it and the steps at which it rebalanced."""
+    waited, wall = [0.0], [0.0]
     lb = LoadBalancer(comm, threshold=0.1, interval=50, persistence=2,
-                      queue_clock=lambda: waited[0], **settings)
+                      queue_clock=lambda: waited[0], wall_clock=lambda: wall[0], **settings)
     at: list[int] = []
     step = [0]
     lb.use_cost_model(lambda: {"a": np.ones(10)}, lambda weights: at.append(step[0]))
     for step[0] in range(1, steps + 1):
         if queue_of_step is not None:
             waited[0] += queue_of_step(step[0], comm.rank)
-        lb.after_step({"a": 1.0}, busy=busy_of_step(step[0], comm.rank))
+        busy = busy_of_step(step[0], comm.rank)
+        # (the step's wall time: the busiest rank's busy seconds, others wait)
+        wall[0] += comm.allreduce(busy, "max")
+        lb.after_step({"a": 1.0}, busy=busy)
         if step[0] == 1:  # (what a correction is taken to cost, after the first check)
             lb.rebalance_seconds = rebalance_seconds
     return lb, at
@@ -328,8 +331,10 @@ def test_noise_is_no_imbalance_to_correct():
 def test_time_sharing_a_core_is_no_work():
     """Rank 0 busy 20 % longer than the others: when it spent the extra
     seconds waiting for its core (another process shared it: its run-queue
-    clock advanced by them) nothing moves; when it did not (a core slowed by
-    the host: the same work takes longer) it is corrected at step 21."""
+    clock advanced by them, a sixth of the wall time) nothing moves; when it
+    did not (a core slowed by the host: the same work takes longer) it is
+    corrected at step 21. A run queue that every rank waits in alike (all
+    ranks share their cores) hides no imbalance."""
     comm = get_communicator()
     problems = []
 
@@ -347,6 +352,27 @@ def test_time_sharing_a_core_is_no_work():
     _, at = _fed_balancer(comm, slow, 150)
     if at[:1] != [21]:
         problems.append(f"a slowed core: rebalanced at {at}, expected first at 21")
+
+    # Every core shared half and half with another process: each rank's
+    # busy seconds double and so does the wall time, and each waits in the
+    # run queue half the wall time, in its waits for the others too (a
+    # waiting rank yields its core). The imbalance measured is the 20 %
+    # of the work (taking the queue's seconds off the busy ones made it 50 %).
+    def shared_slow(step, rank):
+        return 2.4 if rank == 0 else 2.0
+
+    def half(step, rank):
+        return 1.2
+
+    lb, at = _fed_balancer(comm, shared_slow, 11, queue_of_step=half)
+    work = np.array([1.2] + [1.0] * (comm.size - 1))
+    want = work.max() / work.mean() - 1.0
+    if abs(lb.last_imbalance - want) > 1e-9:
+        problems.append(f"every core half shared: imbalance {lb.last_imbalance}, the "
+                        f"work's {want}")
+    _, at = _fed_balancer(comm, shared_slow, 150, queue_of_step=half)
+    if at[:1] != [21]:
+        problems.append(f"a slowed core, every rank time-shared: rebalanced at {at}")
     assert_all_ranks(comm, problems, "time-sharing")
 
 

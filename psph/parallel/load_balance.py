@@ -21,10 +21,10 @@ The policy, in the order it applies:
 2. Every :attr:`LoadBalancer.interval` steps the measured seconds are
    checked: the seconds each rank was busy in its steps (its own work, the
    waits in collectives left out) when the solver hands them over, else
-   the seconds of its compiled passes. From the busy seconds the seconds
-   the rank waited for a core (:class:`RunQueueClock`: another process
-   time-shared it) are taken out; a core slowed by the host still counts,
-   its work takes longer. An imbalance over
+   the seconds of its compiled passes. The busy seconds are scaled by the
+   share of the window the rank had its core (:class:`RunQueueClock`: the
+   rest it waited while another process time-shared it); a core slowed by
+   the host still counts, its work takes longer. An imbalance over
    :attr:`LoadBalancer.fine_threshold` is corrected only when it is worth
    it (:meth:`LoadBalancer.check_measured`): when the busiest rank's excess
    it removes, the imbalance less twice its noise (the spread of the
@@ -212,10 +212,13 @@ class LoadBalancer:
         How many checks come every ``early_interval`` steps after the first
         check and after every rebalance.
     queue_clock
-        The clock of the seconds this rank's thread waited for a core, taken
-        out of its busy seconds: True for the :class:`RunQueueClock` of the
-        thread that sets the cost model (none where the system has none),
-        False for none, or a callable returning seconds.
+        The clock of the seconds this rank's thread waited for a core: its
+        busy seconds are scaled by the share of a window's wall time it had
+        its core. True for the :class:`RunQueueClock` of the thread that
+        sets the cost model (none where the system has none), False for
+        none, or a callable returning seconds.
+    wall_clock
+        The clock of a window's wall seconds (for that share).
     """
 
     def __init__(self, comm: Communicator, threshold: float = 0.1, *, interval: int = 50,
@@ -223,7 +226,8 @@ class LoadBalancer:
                  deterministic: bool = False, fine_threshold: float = 0.02,
                  payback_checks: int = 4, early_interval: int = 10,
                  early_checks: int = 3,
-                 queue_clock: Callable[[], float] | bool = True) -> None:
+                 queue_clock: Callable[[], float] | bool = True,
+                 wall_clock: Callable[[], float] = time.perf_counter) -> None:
         if not threshold >= 0:
             raise ValueError(f"load balance: threshold must be >= 0, got {threshold!r}")
         self.comm = comm
@@ -252,7 +256,8 @@ class LoadBalancer:
         self._queue_clock_setting = queue_clock
         self.queue_clock: Callable[[], float] | None = \
             queue_clock if callable(queue_clock) else None
-        self._queue_at = 0.0
+        self.wall_clock = wall_clock
+        self._queue_at = self._wall_at = 0.0
         #: the relative noise of the last measured check's imbalance, the
         #: busy seconds this rank waited for a core in its window, and the
         #: seconds a rebalance was reckoned to save over the payback intervals
@@ -343,7 +348,7 @@ class LoadBalancer:
         self._busy_each = []
         if self._queue_clock_setting is True and self.queue_clock is None:
             self.queue_clock = run_queue_clock()
-        self._queue_at = self._queue_now()
+        self._queue_at, self._wall_at = self._queue_now(), self.wall_clock()
 
     def _queue_now(self) -> float:
         clock = self.queue_clock
@@ -395,7 +400,7 @@ class LoadBalancer:
         self._seconds = {name: 0.0 for name in self._seconds}
         self._busy, self._busy_steps = 0.0, 0
         self._busy_each = []
-        self._queue_at = self._queue_now()
+        self._queue_at, self._wall_at = self._queue_now(), self.wall_clock()
 
     def _early(self) -> bool:
         """Whether the next check is an early one (not in deterministic
@@ -516,8 +521,14 @@ class LoadBalancer:
         if self._busy_steps:
             # The seconds this rank waited for a core are no work of its own
             # (another process shared the core); a slowed core's are.
+            # The run queue's seconds fall in the waits in collectives too
+            # (a waiting rank yields its core and queues for it again), and
+            # between the steps: the busy seconds are scaled by the share
+            # of the window's wall time the rank had its core.
             self.last_queue_seconds = max(self._queue_now() - self._queue_at, 0.0)
-            mine = max(self._busy - self.last_queue_seconds, 0.0)
+            wall = self.wall_clock() - self._wall_at
+            share = 1.0 - min(self.last_queue_seconds / wall, 1.0) if wall > 0 else 1.0
+            mine = self._busy * share
             spread = self._window_spread()
         else:
             mine, spread = sum(self._seconds.values()), 0.0
