@@ -16,8 +16,8 @@ rebalance is timed on every rank (wall seconds):
 - ``next step extra``: the step after a rebalance less the median of the
   steps between rebalances (re-binding, the refresh's new layout, the
   neighbour search over moved memory);
-- the wall seconds of the first check's rebalance (the cost model's, from
-  the split by count), for comparison.
+- the first check's rebalance (the cost model's, from the split by count),
+  for comparison.
 
 Rank 0 prints the medians over the rebalances, one column per rank.
 
@@ -144,9 +144,9 @@ def main() -> None:
     inner = balancer._rebalance
 
     def timed_rebalance(weights: Any) -> None:
-        t0 = time.perf_counter()
+        t0 = CLOCK[0]()
         inner(weights)
-        every.append(time.perf_counter() - t0)
+        every.append(CLOCK[0]() - t0)
 
     balancer._rebalance = timed_rebalance
     solver.add_pre_step_callback(pre_step)
@@ -169,7 +169,7 @@ def main() -> None:
         rows[lb_] for lb_ in labels if lb_ in rows)
     rows["next step extra"] = float(np.median(after)) - normal
     rows["step (median)"] = normal
-    rows["first check's rebalance (wall)"] = every[0] if len(every) > len(total) else 0.0
+    rows["first check's rebalance"] = every[0] if len(every) > len(total) else 0.0
     rows["particles sent"] = float(np.median(moved))
     gathered = comm.allgather(rows)
     if comm.rank == 0:

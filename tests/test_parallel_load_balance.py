@@ -217,7 +217,7 @@ def _fed_balancer(comm, busy_of_step, steps, rebalance_seconds=1e-3, queue_of_st
         # (the step's wall time: the busiest rank's busy seconds, others wait)
         wall[0] += comm.allreduce(busy, "max")
         lb.after_step({"a": 1.0}, busy=busy)
-        if step[0] == 1:  # (what a correction is taken to cost, after the first check)
+        if step[0] == 1:  # (what a rebalance is taken to cost, after the first check)
             lb.rebalance_seconds = rebalance_seconds
     return lb, at
 
@@ -416,33 +416,3 @@ def test_run_queue_clock_counts_the_wait_for_a_shared_core():
         rival.kill()
         rival.wait()
     assert waited > 0.1 * wall, f"waited {waited:.3f} s for the core in {wall:.3f} s"
-
-
-@pytest.mark.mpi(min_size=2)
-def test_the_first_rebalance_is_no_measure_of_a_correction():
-    """The first check's rebalance (the model's, from a split by count)
-    moves many particles and takes long (here 30 ms); a steady 6 % busy
-    imbalance that a correction would pay for in the payback intervals (6
-    ms of busy seconds over them) is still corrected, at step 21, and the
-    correction's own time is what is weighed from then on."""
-    comm = get_communicator()
-    lb = LoadBalancer(comm, threshold=0.1, interval=50, persistence=2,
-                      queue_clock=False)
-    at: list[int] = []
-    step = [0]
-
-    def rebalance(weights):
-        at.append(step[0])
-        time.sleep(0.03 if step[0] == 1 else 0.001)
-
-    # (the model imbalanced at the first check: it rebalances)
-    lb.use_cost_model(lambda: {"a": np.ones(10) * (2.0 if comm.rank == 0 else 1.0)},
-                      rebalance)
-    for step[0] in range(1, 60):
-        lb.after_step({"a": 1e-3}, busy=1.06e-3 if comm.rank == 0 else 1e-3)
-    problems = []
-    if at[:2] != [1, 21]:
-        problems.append(f"rebalanced at {at}, expected at 1 (the model) and 21")
-    if not 0.001 <= lb.rebalance_seconds < 0.02:
-        problems.append(f"the correction's {lb.rebalance_seconds} s is not the measure")
-    assert_all_ranks(comm, problems, "first rebalance")

@@ -424,11 +424,6 @@ class LoadBalancer:
         costs = self._costs()
         weights = costs if self.deterministic else calibrate(costs, self._seconds, self.comm)
         self._rebalance_if(weights, self.initial_tolerance)
-        # That rebalance moved a large share of the particles from a split
-        # by count: no measure of what the corrections that follow cost (4-5
-        # times as much at dx = 0.01 on 2 ranks). The first correction is
-        # weighed against nothing; its own time is the measure after it.
-        self.rebalance_seconds = 0.0
 
     def _rebalance_if(self, weights: Weights, threshold: float) -> None:
         load = float(sum(float(w.sum()) for w in weights.values()))
