@@ -416,3 +416,24 @@ def test_run_queue_clock_counts_the_wait_for_a_shared_core():
         rival.kill()
         rival.wait()
     assert waited > 0.1 * wall, f"waited {waited:.3f} s for the core in {wall:.3f} s"
+
+
+@pytest.mark.mpi(min_size=2)
+def test_a_long_window_keeps_a_bounded_record_of_its_steps():
+    """A window of 3000 steps (a long balance interval) keeps the busy
+    seconds of its latest 1024 steps for the noise, not all of them, and
+    reckons the noise of the whole window's sum from them."""
+    from psph.parallel.load_balance import BUSY_STEPS_KEPT
+
+    comm = get_communicator()
+    lb = LoadBalancer(comm, interval=3000, early_interval=0, queue_clock=False)
+    lb.use_cost_model(lambda: {"a": np.ones(10)}, lambda weights: None)
+    problems = []
+    for step in range(1, 3001):
+        lb.after_step({"a": 1.0}, busy=1.0 + 0.5 * (-1) ** step)
+        if step == 2999 and len(lb._busy_each) > BUSY_STEPS_KEPT:
+            problems.append(f"{len(lb._busy_each)} steps kept")
+    want = 1.4826 * 0.5 * np.sqrt(3000) / 3000
+    if abs(lb.last_noise - want) > 1e-9:
+        problems.append(f"noise {lb.last_noise}, expected {want}")
+    assert_all_ranks(comm, problems, "long window")

@@ -78,6 +78,9 @@ from .communicator import Communicator
 
 logger = logging.getLogger("psph.parallel")
 
+#: the most steps' busy seconds a window keeps for its noise (the latest)
+BUSY_STEPS_KEPT = 1024
+
 #: per-particle costs of every array (name -> one value per real particle)
 Weights = Mapping[str, np.ndarray]
 
@@ -375,7 +378,11 @@ class LoadBalancer:
         if busy is not None:
             self._busy += float(busy)
             self._busy_steps += 1
-            self._busy_each.append(float(busy))
+            each = self._busy_each
+            if len(each) < BUSY_STEPS_KEPT:
+                each.append(float(busy))
+            else:  # (a long window: the noise from its latest steps)
+                each[self._busy_steps % BUSY_STEPS_KEPT] = float(busy)
         self._steps += 1
         before = self._rebalance_calls
         if self._steps == 1:
@@ -502,7 +509,7 @@ class LoadBalancer:
             return 0.0
         values = np.asarray(each)
         mad = float(np.median(np.abs(values - np.median(values))))
-        return 1.4826 * mad * math.sqrt(values.size)
+        return 1.4826 * mad * math.sqrt(self._busy_steps)
 
     def _check_by_cost(self) -> None:
         window = self._steps - self._checked_at
