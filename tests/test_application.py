@@ -103,6 +103,27 @@ def test_output_files_and_read_info(tmp_path):
         other.read_info(str(tmp_path))
 
 
+def test_read_info_of_a_directory_of_several_runs_takes_the_named_one(tmp_path):
+    """A directory with the runs of two names: read_info (what --post-process
+    DIR calls) takes the run of the application's name (--fname), not the
+    first .info file in the directory, and with neither name's file there
+    says which runs it holds instead of taking one."""
+    PeriodicShear(fname="alpha").run(BASE + ["-d", str(tmp_path), "--max-steps", "2"])
+    PeriodicShear(fname="beta").run(BASE + ["-d", str(tmp_path)])
+    other = PeriodicShear(fname="beta")
+    info = other.read_info(str(tmp_path))
+    assert info["fname"] == "beta" and info["iterations"] == 4
+    assert [os.path.basename(f) for f in other.output_files] == [
+        "beta_0.hdf5", "beta_2.hdf5", "beta_4.hdf5"]
+    first = PeriodicShear(fname="alpha")
+    assert first.read_info(str(tmp_path))["iterations"] == 2
+    with pytest.raises(FileNotFoundError, match=r"no gamma\.info in .*, which holds the runs "
+                       r"alpha, beta: name one with --fname NAME"):
+        PeriodicShear(fname="gamma").read_info(str(tmp_path))
+    os.remove(tmp_path / "alpha.info")
+    assert PeriodicShear(fname="gamma").read_info(str(tmp_path))["fname"] == "beta"
+
+
 def test_pysph_options(tmp_path, capsys):
     app = PeriodicShear(fname="opts")
     argv = BASE[:-4] + ["-d", str(tmp_path), "--timestep", "1e-3", "--n-damp", "3",

@@ -670,7 +670,8 @@ class Application:
         return self.comm.size
 
     def read_info(self, fname_or_dir: str, keep: Sequence[str] = ()) -> dict[str, Any]:
-        """Read a run's info file (or the first ``*.info`` in a directory),
+        """Read a run's info file (or, in a directory, the one of this run's
+        name, ``<fname>.info``, or the directory's only one),
         parse that run's command line again and point :attr:`output_dir` at
         the directory the file is in. Returns the info dictionary.
 
@@ -681,10 +682,7 @@ class Application:
         kept = {k: getattr(self.options, k) for k in keep}
         path = os.fspath(fname_or_dir)
         if os.path.isdir(path):
-            found = sorted(glob.glob(os.path.join(path, "*.info")))
-            if not found:
-                raise FileNotFoundError(f"read_info: no .info file in {path!r}")
-            path = found[0]
+            path = self._info_file_in(path)
         with open(path) as fh:
             info = json.load(fh)
         self.args = list(info.get("args", self.args))
@@ -698,6 +696,23 @@ class Application:
             out = info["output_dir"] = info_dir  # the directory was moved
         self.output_dir = self.options.output_dir = out
         return info
+
+    def _info_file_in(self, directory: str) -> str:
+        """The info file of this run's name (:attr:`fname`, ``--fname``) in
+        ``directory``, or its only one: a directory may hold the runs of
+        several names, and the first of them is not the one asked for."""
+        found = sorted(glob.glob(os.path.join(glob.escape(directory), "*.info")))
+        if not found:
+            raise FileNotFoundError(f"read_info: no .info file in {directory!r}")
+        own = os.path.join(directory, f"{self.fname}.info")
+        if os.path.isfile(own):
+            return own
+        if len(found) == 1:
+            return found[0]
+        runs = ", ".join(os.path.basename(f)[:-5] for f in found)
+        raise FileNotFoundError(
+            f"read_info: no {self.fname}.info in {directory!r}, which holds the runs "
+            f"{runs}: name one with --fname NAME, or pass its .info file")
 
     def _mayavi_config(self, code: str) -> None:
         """Write ``code`` (dedented) to ``mayavi_config.py`` in the output
