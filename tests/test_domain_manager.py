@@ -374,6 +374,46 @@ def test_skin_keeps_ghosts_while_they_hold_every_neighbour(dim, periodic):
         dm.skin = -0.1
 
 
+def test_the_ghosts_skin_test_is_the_halos_one_scan(monkeypatch):
+    """The periodic ghosts' skin test makes the one compiled scan the MPI
+    halos' makes (psph.base._motion.skin_scan), once for all arrays per
+    update, and its verdicts: a move past half the skin, an h grown past it
+    or an h that is not finite (in any array) makes the ghosts anew."""
+    import psph.base.domain_manager as domain_manager
+
+    rng = np.random.default_rng(12)
+    fluid = make_array("fluid", rng.random((300, 2)), 0.05)
+    wall = make_array("wall", rng.random((90, 2)), 0.05)
+    dm = DomainManager(**box_kwargs([0.0] * 3, [1.0] * 3, (True, True, False)), skin=0.5)
+    arrays = [fluid, wall]
+    nnps = LinkedListNNPS(2, arrays, radius_scale=RS, domain=dm)
+    scans = []
+    scan = domain_manager.skin_scan
+    monkeypatch.setattr(domain_manager, "skin_scan",
+                        lambda *args: scans.append(len(args[0])) or scan(*args))
+    fluid.properties["x"][:fluid.num_real_particles] += 0.01
+    dm.update()
+    nnps.update()
+    assert dm.n_rebuilds == 1 and scans == [2]
+    for change in ("move", "h", "nan h"):
+        pa = wall if change == "nan h" else fluid
+        if change == "move":
+            pa.properties["y"][:pa.num_real_particles] += 0.03  # past half the skin
+        elif change == "h":
+            pa.properties["h"][3] = 0.08  # 2 x 0.08 > 0.15, the ghosts' depth
+        else:
+            pa.properties["h"][pa.num_real_particles - 1] = np.nan
+        before = dm.n_rebuilds
+        dm.update()
+        assert dm.n_rebuilds == before + 1, change
+        if change == "nan h":
+            pa.properties["h"][pa.num_real_particles - 1] = 0.05
+        else:
+            pa.properties["h"][3] = 0.05
+        dm.update(rebuild=True)
+        nnps.update()
+
+
 def test_refresh_follows_a_property_made_anew_with_another_layout():
     """A property removed and added again with another stride (or type) is
     copied with its new row width, not the one of the earlier refreshes."""

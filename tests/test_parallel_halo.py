@@ -333,36 +333,37 @@ def test_refresh_plan_header_reaches_every_rank_block():
         plan.write_header(np.zeros(1))
 
 
-def test_motion_since_measures_the_largest_displacement_and_bounds():
-    from psph.base._motion import motion_since
+def test_skin_scan_measures_the_largest_displacement():
+    """The largest move since the reference, two particles at a time and the
+    odd one: a NaN or the largest move anywhere is found; beyond n nothing
+    is read."""
+    from psph.base._motion import skin_scan
+
+    def moved(cur, ref, n):
+        out = np.empty(3)
+        dim = len(cur)
+        skin_scan([cur], [ref], [None], np.array([n], dtype=np.int64),
+                  ((False,) * dim, [0.0] * dim, [1.0] * dim), out)
+        assert out[0] == 0.0 and out[2] == -np.inf
+        return out[1]
 
     rng = np.random.default_rng(8)
     for dim in (1, 2, 3):
         ref = [rng.random(50) for _ in range(dim)]
         cur = [c + 0.01 * rng.standard_normal(50) for c in ref]
-        d2, lo, hi = motion_since(cur, ref, 40)
         want = np.max(sum((c[:40] - r[:40]) ** 2 for c, r in zip(cur, ref)))
-        assert d2 == pytest.approx(want, rel=1e-14)
-        assert np.array_equal(lo, [c[:40].min() for c in cur])
-        assert np.array_equal(hi, [c[:40].max() for c in cur])
-    d2, lo, hi = motion_since([np.zeros(3)], [np.zeros(3)], 0)
-    assert d2 == 0.0 and lo[0] == np.inf and hi[0] == -np.inf
-    cur = [np.array([0.0, np.nan]), np.zeros(2)]
-    assert motion_since(cur, [np.zeros(2), np.zeros(2)], 2)[0] == np.inf
-    # Two particles at a time, then the odd one: a NaN or the largest move
-    # anywhere is found, and the bounds pass over the NaN.
+        assert moved(cur, ref, 40) == pytest.approx(np.sqrt(want), rel=1e-14)
+    assert moved([np.zeros(3)], [np.zeros(3)], 0) == 0.0
+    assert moved([np.array([0.0, np.nan]), np.zeros(2)], [np.zeros(2), np.zeros(2)],
+                 2) == np.inf
     for n in (3, 4, 7):
         for i in range(n):
-            moved = np.zeros(n)
-            moved[i] = 2.0
-            assert motion_since([moved], [np.zeros(n)], n)[0] == 4.0
-            moved[i] = np.nan
-            d2, lo, hi = motion_since([moved], [np.zeros(n)], n)
-            assert d2 == np.inf and lo[0] == 0.0 and hi[0] == 0.0
-    with pytest.raises(ValueError, match="fewer than n = 5"):
-        motion_since([np.zeros(3)], [np.zeros(3)], 5)
-    with pytest.raises(ValueError, match="got 2 current and 1 reference"):
-        motion_since([np.zeros(3), np.zeros(3)], [np.zeros(3)], 3)
+            far = np.zeros(n + 1)
+            far[n] = 9.0  # (past n: not read)
+            far[i] = 2.0
+            assert moved([far], [np.zeros(n + 1)], n) == 2.0
+            far[i] = np.nan
+            assert moved([far], [np.zeros(n + 1)], n) == np.inf
 
 
 @pytest.mark.mpi
@@ -487,13 +488,11 @@ def test_a_repeated_refresh_checks_its_arrays_once():
 
 
 def test_skin_scan_gives_the_flags_of_the_motion_and_h_scans():
-    """One compiled pass over every array gives what motion_since and
-    finite_range give array by array: the largest move (the same sums, so
-    the same value), a coordinate outside the periodic box or an h that is
-    not finite as bad, and the largest h."""
-    from psph.base._motion import motion_since
-    from psph.base._scan import finite_range
-    from psph.parallel._skin import skin_scan
+    """One compiled pass over every array gives what numpy gives array by
+    array: the largest move (the same sums in the same order, so the same
+    value), a coordinate outside the periodic box or an h that is not
+    finite as bad, and the largest h."""
+    from psph.base._motion import skin_scan
 
     rng = np.random.default_rng(21)
 
@@ -509,13 +508,14 @@ def test_skin_scan_gives_the_flags_of_the_motion_and_h_scans():
         for cur, ref, h, n in arrays:
             if not n:
                 continue
-            d2, lo, hi = motion_since(cur, ref, n)
-            d2max = max(d2max, d2)
-            bad |= any(p and (lo[d] < plo[d] or hi[d] >= phi[d]) for d, p in enumerate(axes))
+            d2 = sum((c[:n] - r[:n]) * (c[:n] - r[:n]) for c, r in zip(cur, ref))
+            d2max = np.inf if np.isnan(d2).any() else max(d2max, float(d2.max()))
+            bad |= any(p and bool(((cur[d][:n] < plo[d]) | (cur[d][:n] >= phi[d])).any())
+                       for d, p in enumerate(axes))
             if h is not None:
-                finite, _, highs = finite_range([h], n)
-                bad |= not finite[0]
-                hmax = max(hmax, float(highs[0])) if finite[0] else hmax
+                finite = bool(np.isfinite(h[:n]).all())
+                bad |= not finite
+                hmax = max(hmax, float(h[:n].max())) if finite else hmax
         return [1.0 if bad else 0.0, d2max ** 0.5, hmax]
 
     for dim in (1, 2, 3):

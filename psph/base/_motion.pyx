@@ -1,10 +1,18 @@
 # cython: language_level=3, boundscheck=False, wraparound=False
-"""How far particles moved since a reference (the halo skin's test), in one
-pass over the coordinates, without temporaries."""
+"""The skin tests of a step in one compiled call: the MPI halos'
+(:meth:`psph.parallel.manager.ParallelManager._skin_flags`) and the periodic
+ghosts' (:meth:`psph.base.domain_manager.DomainManager._ghosts_hold`).
+
+Every step, for every array, a skin test needs the largest squared
+displacement of the real particles since the halos (or ghosts) were built,
+whether a coordinate left the periodic box, and whether ``h`` is finite and
+its largest value: one pass over each array and one call for all, without
+temporaries.
+"""
 
 import numpy as np
 
-
+from libc.stdint cimport int64_t
 
 cdef extern from *:
     """
@@ -12,21 +20,28 @@ cdef extern from *:
     #if defined(__SSE2__)
     #include <emmintrin.h>
     #endif
-    /* The largest sum over d of (cur[d][i] - ref[d][i])^2 (infinite if one
-       is NaN) and the bounds of cur (NaN passed over), folded into lo, hi.
-       With SSE2 two particles at a time, each with the scalar arithmetic
-       (the same sums in the same order: the same results). */
-    static double psph_motion(const double** cur, const double** ref, int dim,
-                              Py_ssize_t n, double* lo, double* hi) {
+    /* Over particles [0, n): the largest sum over d of (cur[d][i] - ref[d][i])^2
+       (with SSE2 two particles at a time, each with the scalar arithmetic:
+       the same sums in the same order, the same value; infinite if one is
+       NaN) folded into *d2; whether a coordinate of a periodic axis (per[d]
+       != 0) lies outside [lo[d], hi[d]) or an h is not finite, or'ed into
+       *bad; the largest h (NaN passed over) folded into *hmax. h may be
+       NULL (no h). */
+    static void psph_skin_scan(const double** cur, const double** ref, int dim,
+                               Py_ssize_t n, const double* h, const int* per,
+                               const double* lo, const double* hi, double* d2,
+                               double* hmax, int* bad) {
         Py_ssize_t i = 0;
-        int d, nan = 0;
-        double s, v, dd, best = 0.0;
+        int d, nan = 0, out = 0;
+        double s, v, dd, best = *d2, hm = *hmax;
     #if defined(__SSE2__)
-        __m128d b2 = _mm_setzero_pd(), nan2 = _mm_setzero_pd();
-        __m128d l2[3], h2[3];
+        __m128d b2 = _mm_set1_pd(best), nan2 = _mm_setzero_pd();
+        __m128d out2 = _mm_setzero_pd(), hm2 = _mm_set1_pd(hm);
+        __m128d zero = _mm_setzero_pd();
+        __m128d lo2[3], hi2[3];
         for (d = 0; d < dim; d++) {
-            l2[d] = _mm_set1_pd(lo[d]);
-            h2[d] = _mm_set1_pd(hi[d]);
+            lo2[d] = _mm_set1_pd(lo[d]);
+            hi2[d] = _mm_set1_pd(hi[d]);
         }
         for (; i + 2 <= n; i += 2) {
             __m128d s2 = _mm_setzero_pd();
@@ -34,24 +49,29 @@ cdef extern from *:
                 __m128d c = _mm_loadu_pd(cur[d] + i);
                 __m128d e = _mm_sub_pd(c, _mm_loadu_pd(ref[d] + i));
                 s2 = _mm_add_pd(s2, _mm_mul_pd(e, e));
-                l2[d] = _mm_min_pd(c, l2[d]);
-                h2[d] = _mm_max_pd(c, h2[d]);
+                if (per[d])
+                    out2 = _mm_or_pd(out2, _mm_or_pd(_mm_cmplt_pd(c, lo2[d]),
+                                                     _mm_cmpge_pd(c, hi2[d])));
             }
             b2 = _mm_max_pd(s2, b2);
             nan2 = _mm_or_pd(nan2, _mm_cmpunord_pd(s2, s2));
+            if (h) {
+                __m128d hv = _mm_loadu_pd(h + i);
+                /* h - h is 0 for a finite h, NaN for an infinite or NaN one */
+                out2 = _mm_or_pd(out2, _mm_cmpneq_pd(_mm_sub_pd(hv, hv), zero));
+                hm2 = _mm_max_pd(hv, hm2);
+            }
         }
         {
-            double b[2], l[2], h[2], m[2];
+            double b[2], m[2], o[2], x[2];
             _mm_storeu_pd(b, b2);
             _mm_storeu_pd(m, nan2);
+            _mm_storeu_pd(o, out2);
+            _mm_storeu_pd(x, hm2);
             best = b[1] > b[0] ? b[1] : b[0];
             nan = (m[0] != 0.0) | (m[1] != 0.0);  /* all-ones bits: a NaN, != 0 */
-            for (d = 0; d < dim; d++) {
-                _mm_storeu_pd(l, l2[d]);
-                _mm_storeu_pd(h, h2[d]);
-                lo[d] = l[1] < l[0] ? l[1] : l[0];
-                hi[d] = h[1] > h[0] ? h[1] : h[0];
-            }
+            out = (o[0] != 0.0) | (o[1] != 0.0);
+            hm = x[1] > x[0] ? x[1] : x[0];
         }
     #endif
         for (; i < n; i++) {
@@ -60,62 +80,101 @@ cdef extern from *:
                 v = cur[d][i];
                 dd = v - ref[d][i];
                 s = s + dd * dd;
-                if (v < lo[d])
-                    lo[d] = v;
-                if (v > hi[d])
-                    hi[d] = v;
+                if (per[d] && (v < lo[d] || v >= hi[d]))
+                    out = 1;
             }
             if (s > best)
                 best = s;
             else if (s != s)
                 nan = 1;
+            if (h) {
+                v = h[i];
+                if (!(v - v == 0.0))
+                    out = 1;
+                if (v > hm)
+                    hm = v;
+            }
         }
-        return nan ? INFINITY : best;
+        *d2 = nan ? INFINITY : best;
+        if (*hmax < hm)
+            *hmax = hm;
+        if (out)
+            *bad = 1;
     }
     """
-    double psph_motion(const double** cur, const double** ref, int dim, Py_ssize_t n,
-                       double* lo, double* hi) noexcept nogil
+    void psph_skin_scan(const double** cur, const double** ref, int dim, Py_ssize_t n,
+                        const double* h, const int* per, const double* lo,
+                        const double* hi, double* d2, double* hmax, int* bad) noexcept nogil
 
 
-def motion_since(list current, list reference, Py_ssize_t n):
-    """The largest squared displacement of the first ``n`` particles and the
-    coordinate bounds.
+def skin_scan(list current, list reference, list h, const int64_t[::1] n,
+              periodic, double[::1] out):
+    """The halo skin's flags of one rank, ``out[:] = [bad, largest move, largest h]``.
 
     Parameters
     ----------
     current, reference
-        One float64 array per coordinate (the same number, at least ``n``
-        items each): the positions now and at the reference time.
+        Per array, one float64 array per coordinate (``dim`` of them): the
+        positions now and when the halos were built.
+    h
+        Per array, its float64 ``h`` or None.
     n
-        Number of particles to look at.
-
-    Returns
-    -------
-    d2max, lo, hi
-        ``max_i sum_d (current[d][i] - reference[d][i])**2`` (0 when n is
-        0; infinite when a coordinate is NaN) and the per-coordinate minimum and maximum of ``current``
-        (float64 arrays; +inf / -inf when n is 0).
+        Per array, the real particles to look at (the first ``n[k]``).
+    periodic
+        ``(axes, lo, hi)``: a flag per coordinate whether it is periodic, and
+        the box's bounds (a periodic coordinate must lie in ``[lo, hi)``).
+    out
+        Three float64: set to 1 or 0 (a coordinate outside the periodic box,
+        or an ``h`` that is not finite, on this rank), the square root of the
+        largest squared displacement (infinite if a coordinate is NaN) and the
+        largest ``h`` (``-inf`` when there is none).
     """
-    cdef Py_ssize_t dim = len(current), i, d
-    if len(reference) != dim or not 1 <= dim <= 3:
-        raise ValueError(f"motion_since: got {dim} current and {len(reference)} reference "
-                         "coordinates (need 1 to 3 of each)")
-    for arr in list(current) + list(reference):
-        if arr.shape[0] < n:
-            raise ValueError(f"motion_since: a coordinate array has {arr.shape[0]} items, "
-                             f"fewer than n = {n}")
-    lo = np.full(dim, np.inf)
-    hi = np.full(dim, -np.inf)
-    cdef double[::1] lov = lo, hiv = hi
+    cdef Py_ssize_t k, d, m = len(current), dim
+    cdef int bad = 0
+    cdef double d2 = 0.0, d2k, hmax = -np.inf
     cdef const double* cur[3]
     cdef const double* ref[3]
+    cdef const double* hp
     cdef const double[::1] mv
+    cdef int per[3]
+    cdef double lo[3]
+    cdef double hi[3]
+    if len(reference) != m or len(h) != m or n.shape[0] != m or out.shape[0] != 3:
+        raise ValueError("skin_scan: the arrays' coordinates, references, h and counts "
+                         "must be as many, and out of length 3")
+    axes, plo, phi = periodic
+    dim = len(axes)
+    if not 1 <= dim <= 3 or len(plo) != dim or len(phi) != dim:
+        raise ValueError(f"skin_scan: {dim} periodic flags for 1 to 3 coordinates")
     for d in range(dim):
-        mv = current[d]
-        cur[d] = &mv[0] if n else NULL
-        mv = reference[d]
-        ref[d] = &mv[0] if n else NULL
-    cdef double best = 0.0
-    with nogil:
-        best = psph_motion(cur, ref, <int>dim, n, &lov[0], &hiv[0])
-    return best, lo, hi
+        per[d] = 1 if axes[d] else 0
+        lo[d] = plo[d]
+        hi[d] = phi[d]
+    for k in range(m):
+        if len(current[k]) != dim or len(reference[k]) != dim:
+            raise ValueError(f"skin_scan: array {k} has {len(current[k])} coordinates "
+                             f"and {len(reference[k])} references, not {dim}")
+        for arr in list(current[k]) + list(reference[k]) + \
+                ([] if h[k] is None else [h[k]]):
+            if arr.shape[0] < n[k]:
+                raise ValueError(f"skin_scan: an array of {arr.shape[0]} items for "
+                                 f"n = {n[k]} particles")
+        if n[k] == 0:
+            continue
+        for d in range(dim):
+            mv = current[k][d]
+            cur[d] = &mv[0]
+            mv = reference[k][d]
+            ref[d] = &mv[0]
+        hp = NULL
+        if h[k] is not None:
+            mv = h[k]
+            hp = &mv[0]
+        d2k = 0.0
+        with nogil:
+            psph_skin_scan(cur, ref, <int>dim, n[k], hp, per, lo, hi, &d2k, &hmax, &bad)
+        if d2k > d2 or d2k != d2k:
+            d2 = d2k
+    out[0] = 1.0 if bad else 0.0
+    out[1] = d2 ** 0.5
+    out[2] = hmax

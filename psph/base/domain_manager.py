@@ -47,8 +47,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from ._gather import copy_rows
-from ._motion import motion_since
-from ._scan import finite_range
+from ._motion import skin_scan
 from .particle_array import Ghost, Local, ParticleArray
 
 _AXES = ("x", "y", "z")
@@ -284,7 +283,7 @@ class DomainManager:
             return False
         depth, built = self._built
         axes = _AXES[:self.dim]
-        moved, hmax = 0.0, 0.0
+        cur, refs, hs, ns = [], [], [], []
         for pa in self.particles:
             entry = built.get(pa.name)
             if entry is None:
@@ -293,18 +292,24 @@ class DomainManager:
             if pa.version != version or pa.properties["gid"] is not gid or \
                     pa.get_number_of_particles() != total or pa.num_real_particles > m:
                 return False  # resized, reordered or particles added
-            if not m:
-                continue
-            # (a particle that crossed a periodic face stays unwrapped, by
-            # less than the move allowed, until the next rebuild)
-            d2, _, _ = motion_since([pa.properties[ax] for ax in axes], ref, m)
-            finite, _, highs = finite_range([pa.properties["h"]], m)
-            if not (finite[0] and math.isfinite(d2)):
-                return False
-            moved = max(moved, d2)
-            hmax = max(hmax, float(highs[0]))
+            h = pa.properties["h"]
+            cur.append([pa.properties[ax] for ax in axes])
+            refs.append(ref)
+            hs.append(h if h.dtype == np.float64 else
+                      np.ascontiguousarray(h[:m], dtype=np.float64))
+            ns.append(m)
+        # One compiled pass over every array (the halos' skin test's): no
+        # periodic face is tested (a particle that crossed one stays
+        # unwrapped, by less than the move allowed, until the next rebuild).
+        flags = np.empty(3)
+        skin_scan(cur, refs, hs, np.array(ns, dtype=np.int64),
+                  ((False,) * self.dim, [0.0] * self.dim, [0.0] * self.dim), flags)
+        bad, moved, hmax = (float(v) for v in flags)
+        if bad or not math.isfinite(moved):
+            return False
+        hmax = max(hmax, 0.0)
         scale = self.radius_scale if radius_scale is None else radius_scale
-        return scale * hmax + 2.0 * math.sqrt(moved) <= depth
+        return scale * hmax + 2.0 * moved <= depth
 
     @staticmethod
     def _ghosts_to_tail(pa: ParticleArray) -> int:

@@ -19,9 +19,9 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from psph.base._motion import skin_scan
 from psph.base.particle_array import Ghost, ParticleArray, Remote
 
-from ._skin import skin_scan
 from .communicator import Communicator, get_communicator, install_parallel_reducer
 from .decomposition import Decomposition, recursive_coordinate_bisection
 from .halo import HaloExchange
@@ -335,7 +335,7 @@ class ParallelManager:
         whatever the others say) and whether its patterns still fit its
         particles (counts and order unchanged), so that it can pack a refresh.
         One compiled pass over each array's coordinates and h
-        (:func:`psph.parallel._skin.skin_scan`)."""
+        (:func:`psph.base._motion.skin_scan`)."""
         built = self._built
         assert built is not None
         fits = True
