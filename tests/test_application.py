@@ -124,6 +124,29 @@ def test_read_info_of_a_directory_of_several_runs_takes_the_named_one(tmp_path):
     assert PeriodicShear(fname="gamma").read_info(str(tmp_path))["fname"] == "beta"
 
 
+class _Logging(PeriodicShear):
+    """Logs through psph's loggers of the parallel part and of a module, whose
+    messages do not name psph, in its first step."""
+
+    def post_step(self, solver):
+        if solver.count == 1:
+            logging.getLogger("psph.parallel").info("rebalanced: load imbalance 0.2 -> 0.01")
+            logging.getLogger("psph.mine").debug("a message of a module")
+
+
+def test_the_log_file_names_each_messages_logger_once(tmp_path):
+    """Each line of the log file names the logger once: psph's messages,
+    which say "psph: ..." themselves, as they are; the load balancer's
+    (psph.parallel, docs/parallel.md) and any other logger's with its name,
+    which the file dropped."""
+    _Logging(fname="logged").run(BASE + ["-d", str(tmp_path)])
+    log = (tmp_path / "logged.log").read_text()
+    assert re.search(r" INFO psph\.parallel: rebalanced: load imbalance 0\.2 -> 0\.01\n", log)
+    assert re.search(r" DEBUG psph\.mine: a message of a module\n", log)
+    assert re.search(r" INFO psph: logged, 64 particles", log)
+    assert "psph: psph:" not in log
+
+
 def test_pysph_options(tmp_path, capsys):
     app = PeriodicShear(fname="opts")
     argv = BASE[:-4] + ["-d", str(tmp_path), "--timestep", "1e-3", "--n-damp", "3",

@@ -266,6 +266,21 @@ def _end_job_on_exit(method: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+class _LogFileFormatter(logging.Formatter):
+    """The log file's lines: time, level, the logger's name and the message
+    (``INFO psph: ...``, ``DEBUG psph.parallel: load imbalance ...``), the
+    name left out where the message starts with it already (psph's own
+    messages say ``psph: ...``, as the console shows them)."""
+
+    def __init__(self) -> None:
+        super().__init__("%(asctime)s %(levelname)s %(psph_name)s%(message)s")
+
+    def format(self, record: logging.LogRecord) -> str:
+        named = record.getMessage().startswith(record.name + ":")
+        record.psph_name = "" if named else f"{record.name}: "
+        return super().format(record)
+
+
 def _report_interrupt(exc: KeyboardInterrupt) -> None:
     """Ctrl-C outside the time loop (which says where it stopped itself):
     one line that says what was interrupted. The KeyboardInterrupt goes on
@@ -877,9 +892,7 @@ class Application:
             fh = logging.FileHandler(o.logfile or os.path.join(self.output_dir,
                                                                f"{self.fname}.log"), mode="a")
             fh.setLevel(logging.DEBUG)
-            # (psph's messages name psph themselves, "psph: ...", as the
-            # console shows them: the logger's name again would double it)
-            fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+            fh.setFormatter(_LogFileFormatter())
             fh._psph = True  # type: ignore[attr-defined]
             root.addHandler(fh)
         root.propagate = False
