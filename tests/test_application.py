@@ -466,6 +466,35 @@ def test_a_product_the_scene_does_not_declare_is_refused_at_set_up(tmp_path):
     assert app.solver is None and not list(tmp_path.glob("*.hdf5"))  # no step was made
 
 
+def test_the_set_up_check_reads_only_the_methods_written_in_the_class_file(tmp_path,
+                                                                          monkeypatch):
+    """A method taken from another file (``create_particles =
+    Application.create_particles``) spans that file's lines, not the
+    class's: a product written at those lines of the class's own file, by
+    code the class never runs, is no product of it (it was an
+    UndeclaredProductError at set-up)."""
+    from psph.solver.application import _named_products
+
+    (tmp_path / "elsewhere.py").write_text(
+        "def taken(self):\n" + "".join("    x = 1\n" for _ in range(30)) + "    return x\n")
+    (tmp_path / "aliased_scene.py").write_text(
+        "from elsewhere import taken\n\n\n"
+        "class Aliased:\n"
+        "    products = ()\n"
+        "    method = taken\n\n\n"
+        "def unrelated(self):\n"
+        "    self.product_path('not_this_scenes.txt')  # line 10, in taken's span 1-32\n\n\n"
+        "class Writes:\n"
+        "    def write(self):\n"
+        "        self.product_path('its_own.txt')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import aliased_scene
+
+    assert _named_products(aliased_scene.Aliased) == []
+    assert _named_products(aliased_scene.Writes) == [
+        ("its_own.txt", str(tmp_path / "aliased_scene.py"), 15)]
+
+
 class _Figures(PeriodicShear):
     def draw(self, fig, n):
         self.save_figure(fig, "decay.png")

@@ -101,20 +101,25 @@ def _named_products(cls: type) -> list[tuple[str, str, int]]:
     for klass in cls.__mro__:
         if klass is object or klass.__module__.split(".")[0] == "psph":
             continue
-        spans = []
-        for obj in vars(klass).values():
-            func = inspect.unwrap(getattr(obj, "__func__", obj))
-            if inspect.isfunction(func):
-                code = func.__code__
-                last = max((line for _, _, line in code.co_lines() if line is not None),
-                           default=code.co_firstlineno)
-                spans.append((code.co_firstlineno, last))
         try:
             path = inspect.getsourcefile(klass)
             with open(path or "") as fh:
                 text = fh.read()
         except (OSError, TypeError):
             continue  # (a class made in an interpreter session: nothing to read)
+        here = os.path.realpath(str(path))
+        spans = []
+        for obj in vars(klass).values():
+            func = inspect.unwrap(getattr(obj, "__func__", obj))
+            # (only the methods written in the class's file: one taken from
+            # elsewhere, ``create_particles = Application.create_particles``,
+            # spans lines of another file)
+            if inspect.isfunction(func) and \
+                    os.path.realpath(func.__code__.co_filename) == here:
+                code = func.__code__
+                last = max((line for _, _, line in code.co_lines() if line is not None),
+                           default=code.co_firstlineno)
+                spans.append((code.co_firstlineno, last))
         for match in _PRODUCT_CALL.finditer(text):
             line = 1 + text.count("\n", 0, match.start())
             if any(first <= line <= last for first, last in spans):
