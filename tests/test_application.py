@@ -103,6 +103,50 @@ def test_output_files_and_read_info(tmp_path):
         other.read_info(str(tmp_path))
 
 
+def test_read_info_of_a_directory_of_several_runs_takes_the_named_one(tmp_path):
+    """A directory with the runs of two names: read_info (what --post-process
+    DIR calls) takes the run of the application's name (--fname), not the
+    first .info file in the directory, and with neither name's file there
+    says which runs it holds instead of taking one."""
+    PeriodicShear(fname="alpha").run(BASE + ["-d", str(tmp_path), "--max-steps", "2"])
+    PeriodicShear(fname="beta").run(BASE + ["-d", str(tmp_path)])
+    other = PeriodicShear(fname="beta")
+    info = other.read_info(str(tmp_path))
+    assert info["fname"] == "beta" and info["iterations"] == 4
+    assert [os.path.basename(f) for f in other.output_files] == [
+        "beta_0.hdf5", "beta_2.hdf5", "beta_4.hdf5"]
+    first = PeriodicShear(fname="alpha")
+    assert first.read_info(str(tmp_path))["iterations"] == 2
+    with pytest.raises(FileNotFoundError, match=r"no gamma\.info in .*, which holds the runs "
+                       r"alpha, beta: name one with --fname NAME"):
+        PeriodicShear(fname="gamma").read_info(str(tmp_path))
+    os.remove(tmp_path / "alpha.info")
+    assert PeriodicShear(fname="gamma").read_info(str(tmp_path))["fname"] == "beta"
+
+
+class _Logging(PeriodicShear):
+    """Logs through psph's loggers of the parallel part and of a module, whose
+    messages do not name psph, in its first step."""
+
+    def post_step(self, solver):
+        if solver.count == 1:
+            logging.getLogger("psph.parallel").info("rebalanced: load imbalance 0.2 -> 0.01")
+            logging.getLogger("psph.mine").debug("a message of a module")
+
+
+def test_the_log_file_names_each_messages_logger_once(tmp_path):
+    """Each line of the log file names the logger once: psph's messages,
+    which say "psph: ..." themselves, as they are; the load balancer's
+    (psph.parallel, docs/parallel.md) and any other logger's with its name,
+    which the file dropped."""
+    _Logging(fname="logged").run(BASE + ["-d", str(tmp_path)])
+    log = (tmp_path / "logged.log").read_text()
+    assert re.search(r" INFO psph\.parallel: rebalanced: load imbalance 0\.2 -> 0\.01\n", log)
+    assert re.search(r" DEBUG psph\.mine: a message of a module\n", log)
+    assert re.search(r" INFO psph: logged, 64 particles", log)
+    assert "psph: psph:" not in log
+
+
 def test_pysph_options(tmp_path, capsys):
     app = PeriodicShear(fname="opts")
     argv = BASE[:-4] + ["-d", str(tmp_path), "--timestep", "1e-3", "--n-damp", "3",
@@ -420,6 +464,35 @@ def test_a_product_the_scene_does_not_declare_is_refused_at_set_up(tmp_path):
         f"_UndeclaredProduct writes the product file 'front.csv' ({__file__}, line {line}), "
         "which is not among its products ['report.txt']: add it to the class's 'products'")
     assert app.solver is None and not list(tmp_path.glob("*.hdf5"))  # no step was made
+
+
+def test_the_set_up_check_reads_only_the_methods_written_in_the_class_file(tmp_path,
+                                                                          monkeypatch):
+    """A method taken from another file (``create_particles =
+    Application.create_particles``) spans that file's lines, not the
+    class's: a product written at those lines of the class's own file, by
+    code the class never runs, is no product of it (it was an
+    UndeclaredProductError at set-up)."""
+    from psph.solver.application import _named_products
+
+    (tmp_path / "elsewhere.py").write_text(
+        "def taken(self):\n" + "".join("    x = 1\n" for _ in range(30)) + "    return x\n")
+    (tmp_path / "aliased_scene.py").write_text(
+        "from elsewhere import taken\n\n\n"
+        "class Aliased:\n"
+        "    products = ()\n"
+        "    method = taken\n\n\n"
+        "def unrelated(self):\n"
+        "    self.product_path('not_this_scenes.txt')  # line 10, in taken's span 1-32\n\n\n"
+        "class Writes:\n"
+        "    def write(self):\n"
+        "        self.product_path('its_own.txt')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import aliased_scene
+
+    assert _named_products(aliased_scene.Aliased) == []
+    assert _named_products(aliased_scene.Writes) == [
+        ("its_own.txt", str(tmp_path / "aliased_scene.py"), 15)]
 
 
 class _Figures(PeriodicShear):
