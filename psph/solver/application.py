@@ -101,20 +101,25 @@ def _named_products(cls: type) -> list[tuple[str, str, int]]:
     for klass in cls.__mro__:
         if klass is object or klass.__module__.split(".")[0] == "psph":
             continue
-        spans = []
-        for obj in vars(klass).values():
-            func = inspect.unwrap(getattr(obj, "__func__", obj))
-            if inspect.isfunction(func):
-                code = func.__code__
-                last = max((line for _, _, line in code.co_lines() if line is not None),
-                           default=code.co_firstlineno)
-                spans.append((code.co_firstlineno, last))
         try:
             path = inspect.getsourcefile(klass)
             with open(path or "") as fh:
                 text = fh.read()
         except (OSError, TypeError):
             continue  # (a class made in an interpreter session: nothing to read)
+        here = os.path.realpath(str(path))
+        spans = []
+        for obj in vars(klass).values():
+            func = inspect.unwrap(getattr(obj, "__func__", obj))
+            # (only the methods written in the class's file: one taken from
+            # elsewhere, ``create_particles = Application.create_particles``,
+            # spans lines of another file)
+            if inspect.isfunction(func) and \
+                    os.path.realpath(func.__code__.co_filename) == here:
+                code = func.__code__
+                last = max((line for _, _, line in code.co_lines() if line is not None),
+                           default=code.co_firstlineno)
+                spans.append((code.co_firstlineno, last))
         for match in _PRODUCT_CALL.finditer(text):
             line = 1 + text.count("\n", 0, match.start())
             if any(first <= line <= last for first, last in spans):
@@ -264,6 +269,21 @@ def _end_job_on_exit(method: F) -> F:
             _report_interrupt(exc)
             raise
     return wrapper  # type: ignore[return-value]
+
+
+class _LogFileFormatter(logging.Formatter):
+    """The log file's lines: time, level, the logger's name and the message
+    (``INFO psph: ...``, ``DEBUG psph.parallel: load imbalance ...``), the
+    name left out where the message starts with it already (psph's own
+    messages say ``psph: ...``, as the console shows them)."""
+
+    def __init__(self) -> None:
+        super().__init__("%(asctime)s %(levelname)s %(psph_name)s%(message)s")
+
+    def format(self, record: logging.LogRecord) -> str:
+        named = record.getMessage().startswith(record.name + ":")
+        record.psph_name = "" if named else f"{record.name}: "
+        return super().format(record)
 
 
 def _report_interrupt(exc: KeyboardInterrupt) -> None:
@@ -670,7 +690,8 @@ class Application:
         return self.comm.size
 
     def read_info(self, fname_or_dir: str, keep: Sequence[str] = ()) -> dict[str, Any]:
-        """Read a run's info file (or the first ``*.info`` in a directory),
+        """Read a run's info file (or, in a directory, the one of this run's
+        name, ``<fname>.info``, or the directory's only one),
         parse that run's command line again and point :attr:`output_dir` at
         the directory the file is in. Returns the info dictionary.
 
@@ -681,10 +702,7 @@ class Application:
         kept = {k: getattr(self.options, k) for k in keep}
         path = os.fspath(fname_or_dir)
         if os.path.isdir(path):
-            found = sorted(glob.glob(os.path.join(path, "*.info")))
-            if not found:
-                raise FileNotFoundError(f"read_info: no .info file in {path!r}")
-            path = found[0]
+            path = self._info_file_in(path)
         with open(path) as fh:
             info = json.load(fh)
         self.args = list(info.get("args", self.args))
@@ -698,6 +716,23 @@ class Application:
             out = info["output_dir"] = info_dir  # the directory was moved
         self.output_dir = self.options.output_dir = out
         return info
+
+    def _info_file_in(self, directory: str) -> str:
+        """The info file of this run's name (:attr:`fname`, ``--fname``) in
+        ``directory``, or its only one: a directory may hold the runs of
+        several names, and the first of them is not the one asked for."""
+        found = sorted(glob.glob(os.path.join(glob.escape(directory), "*.info")))
+        if not found:
+            raise FileNotFoundError(f"read_info: no .info file in {directory!r}")
+        own = os.path.join(directory, f"{self.fname}.info")
+        if os.path.isfile(own):
+            return own
+        if len(found) == 1:
+            return found[0]
+        runs = ", ".join(os.path.basename(f)[:-5] for f in found)
+        raise FileNotFoundError(
+            f"read_info: no {self.fname}.info in {directory!r}, which holds the runs "
+            f"{runs}: name one with --fname NAME, or pass its .info file")
 
     def _mayavi_config(self, code: str) -> None:
         """Write ``code`` (dedented) to ``mayavi_config.py`` in the output
@@ -862,9 +897,7 @@ class Application:
             fh = logging.FileHandler(o.logfile or os.path.join(self.output_dir,
                                                                f"{self.fname}.log"), mode="a")
             fh.setLevel(logging.DEBUG)
-            # (psph's messages name psph themselves, "psph: ...", as the
-            # console shows them: the logger's name again would double it)
-            fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+            fh.setFormatter(_LogFileFormatter())
             fh._psph = True  # type: ignore[attr-defined]
             root.addHandler(fh)
         root.propagate = False
