@@ -843,10 +843,14 @@ class _PySPHConfigured(PeriodicShear):
         self.times.append((self.particles[0].get_time(), solver.t))
 
 
-def test_pysph_solver_setters_and_set_args(tmp_path, caplog):
+def test_pysph_solver_setters_and_set_args(tmp_path, caplog, monkeypatch):
     app = _PySPHConfigured(fname="setters")
     app.set_args(BASE + ["-d", str(tmp_path)])
     app.run()  # the arguments of set_args
+    # The run's logging stops psph's records at its own handlers; caplog
+    # listens at the root (without this the test passed only after another
+    # test had left propagation on).
+    monkeypatch.setattr(logging.getLogger("psph"), "propagate", True)
     s = app.solver
     assert s.count == 4 and s.reorder_freq == 3
     assert app.commands == [2, 4]
