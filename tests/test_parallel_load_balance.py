@@ -437,3 +437,23 @@ def test_a_long_window_keeps_a_bounded_record_of_its_steps():
     if abs(lb.last_noise - want) > 1e-9:
         problems.append(f"noise {lb.last_noise}, expected {want}")
     assert_all_ranks(comm, problems, "long window")
+
+
+
+@pytest.mark.mpi(min_size=2)
+def test_a_long_window_keeps_exactly_its_latest_steps():
+    """Past BUSY_STEPS_KEPT steps, each step's busy seconds take the place of
+    the oldest kept: the record is the latest steps, no older one left in
+    it (the first step after the check stayed while its successors went)."""
+    from psph.parallel.load_balance import BUSY_STEPS_KEPT
+
+    comm = get_communicator()
+    lb = LoadBalancer(comm, interval=5000, early_interval=0, queue_clock=False)
+    lb.use_cost_model(lambda: {"a": np.ones(10)}, lambda weights: None)
+    last = BUSY_STEPS_KEPT + 3
+    for step in range(1, last + 1):  # (the check after step 1 starts the window)
+        lb.after_step({"a": 1.0}, busy=float(step))
+    kept = sorted(lb._busy_each)
+    want = [float(s) for s in range(last - BUSY_STEPS_KEPT + 1, last + 1)]
+    assert_all_ranks(comm, [] if kept == want else [f"kept {kept[:4]} ... {kept[-2:]}"],
+                     "latest steps")

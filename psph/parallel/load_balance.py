@@ -382,7 +382,7 @@ class LoadBalancer:
             if len(each) < BUSY_STEPS_KEPT:
                 each.append(float(busy))
             else:  # (a long window: the noise from its latest steps)
-                each[self._busy_steps % BUSY_STEPS_KEPT] = float(busy)
+                each[(self._busy_steps - 1) % BUSY_STEPS_KEPT] = float(busy)
         self._steps += 1
         before = self._rebalance_calls
         if self._steps == 1:
