@@ -801,3 +801,17 @@ def test_a_crash_in_a_compiled_pass_names_the_pass_its_group_and_equations(tmp_p
     frames = [line.strip() for line in run.stderr.splitlines() if line.strip().startswith("File")]
     assert re.fullmatch(r'File ".*acceleration_eval\.py", line \d+ in psph pass_\d+ '
                         r"\(group 1 fluid: WritesFarAway\)", frames[0]), run.stderr
+
+
+def test_a_named_pass_frame_renames_only_what_python_3_9_has():
+    """The frame a pass is called through gets its name by ``co_name``
+    alone (what faulthandler prints): ``co_qualname`` is Python 3.11's, and
+    psph runs on 3.9 (``code.replace`` refuses unknown fields there)."""
+    from psph.sph.acceleration_eval import _named_call
+
+    named = _named_call(lambda t, dt: t + dt, "psph pass_7 (group 2 fluid: X)")
+    assert named(1.0, 2.0) == 3.0
+    assert named.__code__.co_name == "psph pass_7 (group 2 fluid: X)"
+    template = _named_call(lambda t, dt: None, "other").__code__
+    if hasattr(template, "co_qualname"):
+        assert named.__code__.co_qualname == template.co_qualname  # untouched

@@ -61,7 +61,9 @@ def _named_call(run: Callable[[float, float], Any], name: str) -> Callable[[floa
     has its cost on the dam break's step)."""
     def call(t: float, dt: float) -> Any:
         return run(t, dt)
-    code = call.__code__.replace(co_name=name, co_qualname=name)
+    # faulthandler prints a frame's co_name (co_qualname is Python 3.11's;
+    # psph runs on 3.9)
+    code = call.__code__.replace(co_name=name)
     return types.FunctionType(code, call.__globals__, name, None, call.__closure__)
 
 
