@@ -351,3 +351,99 @@ def test_halo_exchanges_per_step(wall, refreshes):
                      len(calls) == len(evaluations) * refreshes else
                      [f"{len(calls)} refreshes in {len(evaluations)} evaluations, planned "
                       f"{ae.plan.refreshes}"])
+
+
+def _copies_after_each_update(wall, steps=6, callback=None):
+    """Run the dam break on the ranks and, after each domain update that kept
+    the halos, compare every copy's halo properties with what a refresh of
+    every one of them gives: problems, and the properties the updates
+    carried per array."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    app = dam_break_app()(fname="dam_break")
+    app.setup(["-q", "--no-plot", "-d", os.path.join(base, wall), "--dx", "0.04",
+               "--max-steps", "2", "--disable-output", "--wall", wall])
+    app.run()
+    solver, pm = app.solver, app.solver.parallel_manager
+    if callback is not None:
+        solver.add_pre_step_callback(callback)
+    problems, carried, still = [], {}, set()
+    update = pm.update
+
+    def checked_update():
+        rebuilds, first = pm.n_rebuilds, pm._refresh_everything
+        items = pm._update_items()
+        if pm._built is not None:
+            # the skin's flags with the arrays no step moves taken once after
+            # the build: those of a scan of every array
+            flags, _ = pm._skin_flags()
+            changing, pm._changing = pm._changing, None
+            every, _ = pm._skin_flags()
+            pm._changing = changing
+            if not np.array_equal(flags, every):
+                problems.append(f"skin flags {flags} against {every}")
+            still.update(pa.name for pa in solver.particles if not pm._moves(pa))
+        update()
+        if pm.n_rebuilds != rebuilds:
+            return
+        if not first:  # (the first after the run's start carries everything)
+            for pa, props in items:
+                carried.setdefault(pa.name, set()).update(props)
+        full = pm._refresh_items()
+        before = {pa.name: {p: pa.properties[p][pa.num_real_particles:].copy()
+                            for p in props} for pa, props in full}
+        pm.halo.refresh_many(full)
+        for pa, props in full:
+            for p in props:
+                now = pa.properties[p][pa.num_real_particles:]
+                if not np.array_equal(now, before[pa.name][p]):
+                    problems.append(f"{pa.name}.{p} on the copies after update "
+                                    f"{pm.n_updates}")
+
+    pm.update = checked_update
+    solver.integrator.domain_updater = checked_update
+    solver.max_steps = solver.iteration + steps
+    solver.solve()
+    return problems, carried, still
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("wall, carried", [
+    ("dynamic", {"fluid": {"rho", "u", "v", "x", "y"}, "boundary": {"rho"}}),
+    ("adami", {"fluid": {"rho", "u", "v", "w", "x", "y"},
+               "boundary": {"p", "rho", "ug", "vg", "wg"}})])
+def test_a_domain_update_carries_what_a_step_left_stale_and_the_copies_equal_their_originals(
+        wall, carried):
+    """The update's refresh carries only the halo properties a step can leave
+    stale on the copies (not h, m, which no pass writes, nor p and cs, which
+    the equation of state computes on the copies too); after it every copy
+    holds, bit for bit, what a refresh of every halo property gives. The
+    skin test scans the arrays a step moves (not the walls) and gives the
+    flags of a scan of every array."""
+    problems, seen, still = _copies_after_each_update(wall)
+    comm = get_communicator()
+    if still != {"boundary"}:
+        problems.append(f"the skin test skipped {still}, expected the walls")
+    if not seen:
+        problems.append("no update kept the halos")
+    elif seen != carried:
+        problems.append(f"the updates carried {seen}, expected {carried}")
+    assert_all_ranks(comm, problems)
+
+
+@pytest.mark.mpi
+def test_a_users_callback_makes_every_domain_update_refresh_everything():
+    """A pre-step callback may change what no pass writes (here the fluid's
+    m): every update then carries every halo property, and the copies get
+    it (a cut update would leave their m stale); the skin test scans every
+    array."""
+    def heavier(solver):
+        for pa in solver.particles:
+            if pa.name == "fluid":
+                pa.properties["m"][:pa.num_real_particles] *= 1.0 + 1e-9
+    problems, seen, still = _copies_after_each_update("dynamic", callback=heavier)
+    if still:
+        problems.append(f"the skin test skipped {still}")
+    if "m" not in seen.get("fluid", set()) or "h" not in seen.get("fluid", set()):
+        problems.append(f"the updates carried {seen}")
+    assert_all_ranks(get_communicator(), problems)

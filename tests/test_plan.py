@@ -537,3 +537,56 @@ def test_a_group_of_one_equation_not_in_a_list_is_named():
                                         r"Group\(equations=\[DistanceOnly\(\.\.\.\)\]\)"):
         Group(equations=eq)
     assert Group(equations=[eq]).equations == [eq]
+
+
+def _stale(groups, stages=False):
+    from test_acceleration_eval import KERNEL, refresh_fluid
+    fluid = refresh_fluid()
+    for name in ("k", "u0", "v0", "w0", "x0", "y0", "z0", "au", "av", "aw", "ax", "ay", "az",
+                 "arho", "rho0"):
+        if name not in fluid.properties:
+            fluid.add_property(name)
+    steppers = {"fluid": EulerStep()} if stages else None
+    plan = build_plan([fluid], groups, KERNEL, 3, steppers=steppers,
+                      stages=("stage1",) if stages else ())
+    return plan.stale_at_update
+
+
+def test_what_a_real_false_particle_pass_writes_is_never_stale_on_the_copies():
+    """An equation of state in a real=False group computes its copies' p from
+    their rho, as their originals': the domain update need not carry p. In
+    a real group, or as a neighbour sum (cut off at the halo), it must; and
+    what no pass writes (h, m) never."""
+    eos = _stale([Group([E.WriteP("fluid")], real=False),
+                  Group([E.ReadPQ("fluid", ["fluid"])])])
+    assert eos is not None and "p" not in eos["fluid"]
+    assert "s" in eos["fluid"]  # (ReadPQ's sum, a real group)
+    assert not {"h", "m", "rho", "x"} & eos["fluid"]
+    real = _stale([Group([E.WriteP("fluid")]), Group([E.ReadPQ("fluid", ["fluid"])])])
+    assert "p" in real["fluid"]
+    summed = _stale([Group([E.SumW("fluid", ["fluid"])], real=False),
+                     Group([E.FromSW("fluid")], real=False)])
+    assert "sw" in summed["fluid"] and "t" not in summed["fluid"]
+
+
+def test_a_real_false_pass_that_reads_a_coordinate_leaves_its_writes_stale():
+    """A periodic copy's coordinates are shifted: what a real=False pass
+    computes from them differs on the copy, so it travels."""
+    stale = _stale([Group([E.ScaleByMatrix("fluid", None, mat=[0.0] * 9)], real=False)])
+    assert "q" in stale["fluid"]
+
+
+def test_what_the_stages_write_is_stale_on_the_copies():
+    stale = _stale([Group([E.WriteP("fluid")], real=False)], stages=True)
+    assert {"x", "y", "z", "u", "v", "w"} <= stale["fluid"]
+    assert "p" not in stale["fluid"]
+
+
+@pytest.mark.parametrize("group, why", [
+    (Group([E.WriteP("fluid")], real=False, pre=lambda: None), "a pre callback"),
+    (Group([E.WriteP("fluid")], real=False, post=lambda: None), "a post callback"),
+    (Group([E.WriteP("fluid")], real=False, condition=lambda t, dt: True), "a condition"),
+    (Group([E.CountIterations("fluid")]), "reduce()"),
+])
+def test_python_among_the_groups_may_write_anything(group, why):
+    assert _stale([group]) is None, why

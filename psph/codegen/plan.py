@@ -207,6 +207,10 @@ class ModulePlan:
     #: array -> the properties some pass or stepper stage writes on its
     #: particles (what a step can change)
     written: dict[str, set[str]] = field(default_factory=dict)
+    #: array -> the properties a step can leave out of date on its copies
+    #: by the time of a domain update (see :func:`stale_at_update`); None
+    #: when Python code the plan does not see runs among the groups
+    stale_at_update: dict[str, set[str]] | None = None
 
     def describe(self) -> str:
         """A human-readable summary of the loops (for ``--print-plan`` style use)."""
@@ -924,6 +928,69 @@ def _written(passes: Sequence[Pass], arrays: Mapping[str, ParticleArray]
     return out
 
 
+#: what a copy holds differently from its original: the coordinates (a
+#: periodic copy's are shifted) and the bookkeeping properties
+_SHIFTED = frozenset(("x", "y", "z", "tag", "pid", "gid"))
+
+
+def _opaque(gp: GroupPlan, objects: Sequence[Any]) -> bool:
+    """Whether a group runs Python that may write properties the plan does
+    not see: its ``pre``/``post``/``condition`` callables, ``reduce`` or
+    ``py_initialize`` of its equations (in it or its sub-groups)."""
+    g = gp.group
+    if g.pre is not None or g.post is not None or g.condition is not None or gp.reducers:
+        return True
+    if any(callable(getattr(eq, "py_initialize", None)) for eq in g.equations
+           if not isinstance(eq, Group)):
+        return True
+    return any(_opaque(child, objects) for child in gp.children)
+
+
+def stale_at_update(groups: Sequence[GroupPlan], stages: Mapping[str, Sequence[Pass]],
+                    objects: Sequence[Any] = ()) -> dict[str, set[str]] | None:
+    """Per array, the properties whose values on the copies a step can leave
+    different from their originals' by the time of a domain update (what the
+    update's refresh must carry; the rest are equal on the copies already).
+
+    Stepper stages write local particles only, so what they write is stale.
+    In the evaluation, a neighbour pass is right on local particles only
+    (its copies' sums are cut off at the halo's edge) and a pass of a
+    ``real=True`` group writes local particles only: what they write is
+    stale too. A particle pass of a ``real=False`` group (an equation of
+    state) computes its copies' values itself, from the copies' values of
+    what it reads, which are their originals' at that point (the update
+    carries what is stale, the evaluation's own refreshes the rest), by
+    the same arithmetic: what only such passes write is never stale, and
+    is not sent, unless the pass reads a coordinate or a bookkeeping
+    property (a periodic copy's coordinates are shifted, and a copy's
+    ``tag``, ``pid`` are not its original's). A property no pass or stage
+    writes is never stale.
+
+    Returns None when a group runs Python the plan does not see (``pre``,
+    ``post``, ``condition``, ``reduce``, ``py_initialize``): that may write
+    anything, and the update must then carry every property.
+    """
+    if any(_opaque(gp, objects) for gp in groups):
+        return None
+    out: dict[str, set[str]] = {}
+
+    def visit(gp: GroupPlan) -> None:
+        if gp.children:
+            for child in gp.children:
+                visit(child)
+            return
+        for p in gp.passes:
+            if p.real or p.kind == "neighbours" or p.copy_reads & _SHIFTED:
+                out.setdefault(p.dest, set()).update(p.writes)
+
+    for gp in groups:
+        visit(gp)
+    for passes in stages.values():
+        for p in passes:
+            out.setdefault(p.dest, set()).update(p.writes)
+    return out
+
+
 def build_plan(particles: Sequence[ParticleArray], groups: Sequence[Group], kernel: Any,
                dim: int, steppers: Mapping[str, Any] | None = None,
                stages: Sequence[str] = (), add_properties: bool = False,
@@ -964,4 +1031,5 @@ def build_plan(particles: Sequence[ParticleArray], groups: Sequence[Group], kern
                       stages=stage_passes,
                       source_arrays=b.source_arrays, refreshes=refresh_schedule(gplans),
                       copy_properties=_copy_properties(b.passes, b.arrays),
-                      written=_written(b.passes, b.arrays))
+                      written=_written(b.passes, b.arrays),
+                      stale_at_update=stale_at_update(gplans, stage_passes, b.objects))

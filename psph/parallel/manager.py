@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -107,6 +107,18 @@ class ParallelManager:
         self.domain = domain
         self.halo = HaloExchange(self.comm, self.dim, domain, halo_props)
         self._items_cache: tuple[tuple, list[tuple[ParticleArray, tuple[str, ...]]]] | None = None
+        #: array -> the properties a step can leave stale on its copies, and
+        #: array -> the properties a step can change (see
+        #: :meth:`set_step_writes`); None: any property may change
+        self._stale: dict[str, frozenset[str]] | None = None
+        self._changing: dict[str, frozenset[str]] | None = None
+        #: the next refresh of the domain update carries every property
+        self._refresh_everything = True
+        self._unknown_writes = False
+        self._update_cache: tuple[list, list[tuple[ParticleArray, tuple[str, ...]]]] | None = None
+        #: the skin flags of the arrays a step cannot move, taken once after
+        #: each build
+        self._still_flags: np.ndarray | None = None
         self.balancer = LoadBalancer(self.comm, lb_threshold)
         self.decomposition: Decomposition | None = None
         self.names: list[str] = []
@@ -219,6 +231,50 @@ class ParallelManager:
         self._items_cache = None
         self._built = None  # the next update rebuilds with the new set
 
+    def set_step_writes(self, stale: Mapping[str, Iterable[str]] | None,
+                        changing: Mapping[str, Iterable[str]] | None) -> None:
+        """Say what a step can change, so that the domain update does less.
+
+        ``stale``: per array, the properties whose copies a step can leave
+        different from their originals by the time of a domain update
+        (:attr:`psph.codegen.plan.ModulePlan.stale_at_update`); the update's
+        refresh then carries only those of the halo properties (the others
+        are equal on the copies already). ``changing``: per array, the
+        properties a step can write on its particles
+        (:attr:`~psph.codegen.plan.ModulePlan.written`); the skin test then
+        skips the arrays whose coordinates and ``h`` no step changes (their
+        flags, taken once after each build, stay true). None (either): any
+        property may change, every property is refreshed and every array
+        tested, as without this call.
+
+        Every rank must pass the same. The next update's refresh carries
+        every property (what changed before this call is sent once). After
+        :meth:`writes_unknown`, both are None whatever is passed.
+        """
+        if self._unknown_writes:
+            stale = changing = None
+        self._stale = None if stale is None else \
+            {k: frozenset(v) for k, v in stale.items()}
+        self._changing = None if changing is None else \
+            {k: frozenset(v) for k, v in changing.items()}
+        self._items_cache = None
+        self._still_flags = None
+        self._refresh_everything = True
+
+    def writes_unknown(self) -> None:
+        """Something the plan does not see may write any property from now
+        on (a tool's passes over the run's arrays): every domain update
+        refreshes every halo property and tests every array, for good."""
+        self._unknown_writes = True
+        self.set_step_writes(None, None)
+
+    def _moves(self, pa: ParticleArray) -> bool:
+        """Whether a step can change the coordinates or ``h`` of ``pa``."""
+        if self._changing is None:
+            return True
+        writes = self._changing.get(pa.name, frozenset())
+        return not writes.isdisjoint(AXES[:self.dim] + ("h",))
+
     def set_array_weights(self, weights: Mapping[str, float]) -> None:
         """Weigh the particles of each array by its cost per particle.
 
@@ -321,6 +377,8 @@ class ParallelManager:
         assert self.decomposition is not None
         self.halo.exchange(arrays, self.decomposition, built_radius)
         self.n_rebuilds += 1
+        self._still_flags = None
+        self._refresh_everything = False  # (every copy is new)
         if self.skin > 0:
             self._built = {
                 "radius": built_radius,
@@ -340,7 +398,8 @@ class ParallelManager:
         assert built is not None
         fits = True
         axes = AXES[:self.dim]
-        cur, ref, hs, ns = [], [], [], []
+        moving: tuple[list, list, list, list] = ([], [], [], [])
+        still: tuple[list, list, list, list] = ([], [], [], [])
         for pa in self._ordered():
             r = built["pos"].get(pa.name)
             n = pa.num_real_particles
@@ -348,6 +407,9 @@ class ParallelManager:
                     not self.halo.pattern_is_current(pa):  # counts and order unchanged
                 fits = False
                 continue
+            if not self._moves(pa) and self._still_flags is not None:
+                continue  # (its flags are taken)
+            cur, ref, hs, ns = moving if self._moves(pa) else still
             props = pa.properties
             cur.append([props[ax] for ax in axes])
             ref.append(r)
@@ -357,7 +419,17 @@ class ParallelManager:
             hs.append(h)
             ns.append(n)
         flags = np.empty(3)
+        cur, ref, hs, ns = moving
         skin_scan(cur, ref, hs, np.array(ns, dtype=np.int64), self._periodic_box, flags)
+        if self._changing is not None:
+            if self._still_flags is None:
+                # The arrays no step moves, once after each build: their
+                # flags (no move, the same h) hold until the next build.
+                cur, ref, hs, ns = still
+                self._still_flags = np.empty(3)
+                skin_scan(cur, ref, hs, np.array(ns, dtype=np.int64), self._periodic_box,
+                          self._still_flags)
+            np.maximum(flags, self._still_flags, out=flags)
         if not fits:
             flags[0] = 1.0
         return flags, fits
@@ -403,10 +475,11 @@ class ParallelManager:
             return True
         flags, fits = self._skin_flags()
         t0 = time.perf_counter()
-        largest, plan = self.halo.refresh_with_flags(self._refresh_items(), flags, send=fits)
+        largest, plan = self.halo.refresh_with_flags(self._update_items(), flags, send=fits)
         keep = self._skin_holds(largest)
         if keep:
             plan.unpack()
+            self._refresh_everything = False
         self.timers["refresh"] += time.perf_counter() - t0
         return keep
 
@@ -422,10 +495,32 @@ class ParallelManager:
                                                 for pa in arrays])
         return cached[1]
 
+    def _update_items(self) -> list[tuple[ParticleArray, tuple[str, ...]]]:
+        """The items of a domain update's refresh: :meth:`_refresh_items`,
+        each array's properties cut to those a step can leave stale on its
+        copies (see :meth:`set_step_writes`), arrays left with none left out."""
+        items = self._refresh_items()
+        stale = self._stale
+        if stale is None or self._refresh_everything:
+            return items
+        cached = self._update_cache
+        if cached is None or cached[0] is not items:
+            cut = []
+            for pa, props in items:
+                keep = tuple(p for p in props if p in stale.get(pa.name, frozenset()))
+                if keep:
+                    cut.append((pa, keep))
+            cached = self._update_cache = (items, cut)
+        return cached[1]
+
     def _refresh_halos(self) -> None:
-        """Send every halo property's current values along the kept patterns."""
+        """Send the halo properties' current values along the kept patterns
+        (those a step can leave stale: :meth:`_update_items`)."""
         t0 = time.perf_counter()
-        self.halo.refresh_many(self._refresh_items())
+        items = self._update_items()
+        if items:
+            self.halo.refresh_many(items)
+        self._refresh_everything = False
         self.timers["refresh"] += time.perf_counter() - t0
 
     # -- the public steps -----------------------------------------------------

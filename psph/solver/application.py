@@ -362,6 +362,8 @@ def _interrupt_between_steps(solver: Solver) -> Iterator[None]:
         if caught:
             raise KeyboardInterrupt
 
+    raise_if_caught.psph_reads_only = True  # type: ignore[attr-defined]
+
     signal.signal(signal.SIGINT, handler)
     solver.pre_step_callbacks.insert(0, raise_if_caught)
     try:

@@ -651,6 +651,8 @@ class ProbeRecorder:
         if due:
             self.sample(solver)
 
+    after_step.psph_reads_only = True  # type: ignore[attr-defined]
+
     def measure(self, solver: Any) -> list[float]:
         """The probes' readings now, in column order (collective under MPI)."""
         arrays = {pa.name: pa for pa in solver.particles}

@@ -788,6 +788,7 @@ class Solver:
         if show_progress is not None:
             self.show_progress = show_progress
         self.check_settings()
+        self._narrow_domain_updates()
         progress = _Progress(self) if self.show_progress and self.rank == 0 else None
         if not self.restarted:
             self.check_health(all_props=True, when="in the initial state")
@@ -846,6 +847,39 @@ class Solver:
         self.timing["nsteps"] += nsteps
         if progress is not None:
             progress.close()
+
+    def _writes_only_what_the_plan_says(self) -> bool:
+        """Whether every step writes only what the compiled plan says
+        (:attr:`~psph.codegen.plan.ModulePlan.stale_at_update`): no Python
+        among the groups, psph's own integrator (a user's ``one_timestep``
+        may write anything) and no callback of the user's. psph's own
+        callbacks that only read carry ``psph_reads_only``."""
+        plan = self._ae.plan
+        if plan.stale_at_update is None:
+            return False
+        if not type(self._integ).__module__.startswith("psph."):
+            return False
+        callbacks = list(self.pre_step_callbacks) + list(self.post_step_callbacks) + \
+            list(getattr(self._integ, "post_stage_callbacks", []))
+        return all(getattr(cb, "psph_reads_only", False) for cb in callbacks)
+
+    def _narrow_domain_updates(self) -> None:
+        """Let the MPI halos' domain update refresh only what a step can leave
+        stale on the copies, and test only the arrays a step can move
+        (:meth:`psph.parallel.manager.ParallelManager.set_step_writes`), when
+        every step writes only what the plan says; else everything, as
+        before. The ranks agree (one allreduce per run): a callback added on
+        some ranks only must not give them different refreshes."""
+        pm = self.parallel_manager
+        if pm is None:
+            return
+        narrow = self._writes_only_what_the_plan_says()
+        narrow = bool(self.comm.allreduce(int(narrow), "min"))
+        plan = self._ae.plan
+        if narrow:
+            pm.set_step_writes(plan.stale_at_update, plan.written)
+        else:
+            pm.set_step_writes(None, None)
 
     def reorder_particles(self) -> None:
         """Put each array's particles in the neighbour grid's space-filling

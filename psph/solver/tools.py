@@ -50,6 +50,9 @@ def _updater(solver: Any) -> Any:
 def _widen_halo(pm: Any, needed: dict[str, Any]) -> None:
     """Let the halo copies carry what a tool reads of them too, when the
     solver's own equations do not read it."""
+    # The tool's passes may write what the solver's plan does not: every
+    # domain update refreshes everything again.
+    pm.writes_unknown()
     current = {k: list(v) for k, v in pm.halo.halo_props.items()}
     if not current:
         return  # every property already goes
