@@ -75,7 +75,12 @@ def profile(dx: float, steps: int, reorder: bool, workdir: str) -> dict:
         return taken
 
     ae.take_pass_seconds = kept_take
-    solver.add_post_step_callback(lambda s: ends.append(time.perf_counter()))
+
+    def step_end(s: object) -> None:
+        ends.append(time.perf_counter())
+
+    step_end.psph_reads_only = True  # type: ignore[attr-defined]  # (only a clock)
+    solver.add_post_step_callback(step_end)
     if reorder:
         solver.reorder_particles()
     counts = {pa.name: pa.num_real_particles for pa in app.particles}

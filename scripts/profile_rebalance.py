@@ -149,6 +149,9 @@ def main() -> None:
         every.append(CLOCK[0]() - t0)
 
     balancer._rebalance = timed_rebalance
+    # (clocks only: the domain update may carry what the plan says)
+    pre_step.psph_reads_only = True  # type: ignore[attr-defined]
+    post_step.psph_reads_only = True  # type: ignore[attr-defined]
     solver.add_pre_step_callback(pre_step)
     solver.add_post_step_callback(post_step)
     solver.max_steps = args.warmup + args.rebalances * (args.gap + 1) + 2

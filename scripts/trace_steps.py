@@ -140,6 +140,7 @@ def trace(example: str, argv: list[str], model_every: int = 50,
         return due
 
     balancer.check_measured = recorded_check_measured  # type: ignore[method-assign]
+    mark.psph_reads_only = True  # type: ignore[attr-defined]  # (only a clock)
     solver.add_pre_step_callback(mark)
     app.run(argv)
     mark(solver)

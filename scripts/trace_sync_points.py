@@ -188,6 +188,7 @@ def main() -> None:
         now, c = time.perf_counter(), time.process_time()
         records.append(("step", now, now, c, c))
 
+    mark.psph_reads_only = True  # type: ignore[attr-defined]  # (only a clock)
     solver.add_pre_step_callback(mark)
     comm.barrier()
     record_calls(comm, records)
