@@ -14,10 +14,11 @@ to other ranks to ``bytes_sent``, which the parallel manager reports.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
-from typing import Any, List, Protocol, Sequence, Tuple
+from typing import Any, ContextManager, List, Protocol, Sequence, Tuple
 
 import numpy as np
 
@@ -563,6 +564,15 @@ def launched_by_mpi() -> bool:
     return any(name in os.environ for name in LAUNCHER_VARIABLES)
 
 
+def _watch_start() -> ContextManager[Any]:
+    """The watcher of MPI's start-up, when this process has not started MPI
+    yet (the user's script may have imported ``mpi4py.MPI`` itself)."""
+    if "mpi4py.MPI" in sys.modules:
+        return contextlib.nullcontext()
+    from .start_watch import watch_mpi_start  # not imported by serial runs
+    return watch_mpi_start()
+
+
 def get_communicator() -> Communicator:
     """This process's communicator (created once, then reused).
 
@@ -572,6 +582,11 @@ def get_communicator() -> Communicator:
     ``PSPH_MPI=1`` MPI without a launcher's variables. A process that no
     launcher started would be a one-rank MPI job anyway; not importing
     mpi4py there saves initialising MPI (about 0.1 s of every serial start).
+
+    Under a launcher, MPI's start-up is watched (:mod:`psph.parallel.start_watch`):
+    a rank still waiting in it after ``PSPH_MPI_START_TIMEOUT`` seconds (60 by
+    default) is ended with a message, since another rank probably failed
+    before starting MPI.
     """
     global _COMM
     if _COMM is None:
@@ -579,8 +594,12 @@ def get_communicator() -> Communicator:
             _COMM = SerialCommunicator()
         else:
             try:
-                import mpi4py  # noqa: F401
-                from mpi4py import MPI  # noqa: F401
+                # MPI_Init holds the GIL: a rank that never starts MPI (it
+                # failed before importing psph) would keep this one waiting
+                # in it forever, so a forked watcher ends it after a timeout
+                with _watch_start():
+                    import mpi4py  # noqa: F401
+                    from mpi4py import MPI  # noqa: F401
             except ImportError:
                 _COMM = SerialCommunicator()
             else:
