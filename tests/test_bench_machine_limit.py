@@ -1,0 +1,36 @@
+"""scripts/bench_machine_limit.py: the pair of identical serial copies that
+bounds the 2-rank speedup on this machine (a short run; the figures are in
+docs/performance.md)."""
+
+import json
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(ROOT, "scripts", "bench_machine_limit.py")
+
+
+def test_the_pair_runs_two_serial_copies_in_lockstep_and_bounds_the_speedup(tmp_path):
+    out = tmp_path / "rounds.json"
+    env = {k: v for k, v in os.environ.items() if k != "PSPH_NO_MPI"}
+    proc = subprocess.run(
+        [sys.executable, SCRIPT, "--dx", "0.06", "--steps", "6", "--repeat", "1",
+         "--syncs", "2", "--psph", "--json", str(out)],
+        capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    assert data["syncs"] == 2 and len(data["rounds"]) == 1
+    for row in data["rounds"]:
+        assert row["alone"] > 0 and len(row["pair"]) == 2 and min(row["pair"]) > 0
+        assert row["efficiency"] == row["alone"] / max(row["pair"])
+        assert row["bound"] == 2 * row["efficiency"]
+        assert row["speedup"] == row["serial"] / row["two_ranks"]
+    assert "bound on the 2-rank speedup" in proc.stdout
+    assert "psph at dx 0.06" in proc.stdout
+
+
+def test_bad_options_are_named():
+    proc = subprocess.run([sys.executable, SCRIPT, "--dx", "0", "--repeat", "1"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0 and "--dx must be > 0" in proc.stderr
