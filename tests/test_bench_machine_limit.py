@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "scripts", "bench_machine_limit.py")
 
@@ -16,14 +18,14 @@ def test_the_pair_runs_two_serial_copies_in_lockstep_and_bounds_the_speedup(tmp_
     env = {k: v for k, v in os.environ.items() if k != "PSPH_NO_MPI"}
     proc = subprocess.run(
         [sys.executable, SCRIPT, "--dx", "0.06", "--steps", "6", "--repeat", "1",
-         "--syncs", "2", "--psph", "--json", str(out)],
+         "--syncs", "2", "--block", "3", "--psph", "--json", str(out)],
         capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
     data = json.loads(out.read_text())
     assert data["syncs"] == 2 and len(data["rounds"]) == 1
     for row in data["rounds"]:
-        assert row["alone"] > 0 and len(row["pair"]) == 2 and min(row["pair"]) > 0
-        assert row["efficiency"] == row["alone"] / max(row["pair"])
+        assert min(row["alone"]) > 0 and min(row["together"]) > 0 and len(row["alone"]) == 2
+        assert row["efficiency"] == pytest.approx(sum(row["alone"]) / sum(row["together"]))
         assert row["bound"] == 2 * row["efficiency"]
         assert row["speedup"] == row["serial"] / row["two_ranks"]
     assert "bound on the 2-rank speedup" in proc.stdout
