@@ -3,15 +3,17 @@
 Nothing is compiled here: the plan is plain data.
 """
 
+import warnings
+
 import equations_for_tests as E
 import numpy as np
 import pytest
 
 from psph.base.kernels import CubicSpline
 from psph.base.utils import get_particle_array
-from psph.codegen.plan import ModulePlan, build_plan, expand_symbols
+from psph.codegen.plan import ModulePlan, RankDependentWriteWarning, build_plan, expand_symbols
 from psph.codegen.translator import CodeGenerationError
-from psph.sph.equation import Equation, Group
+from psph.sph.equation import Equation, Group, declare
 from psph.sph.integrator_step import EulerStep
 
 
@@ -537,3 +539,66 @@ def test_a_group_of_one_equation_not_in_a_list_is_named():
                                         r"Group\(equations=\[DistanceOnly\(\.\.\.\)\]\)"):
         Group(equations=eq)
     assert Group(equations=[eq]).equations == [eq]
+
+
+# -- writes at an index that does not depend on the particle ------------------------------
+
+class WritesFirstX(Equation):
+    def initialize(self, d_x):
+        d_x[0] = 1.0  # every particle writes the first one
+
+
+class WritesByLoopCounter(Equation):
+    def loop(self, d_idx, s_idx, d_sa, s_m):
+        k = declare("int")
+        for k in range(2):
+            d_sa[k] += s_m[s_idx]
+
+
+class WritesAtParticleIndices(Equation):
+    """Writes that follow the particle: no warning."""
+
+    def initialize(self, d_idx, d_sa, d_sb, d_tmax):
+        j = declare("int")
+        j = 2 * d_idx
+        k = j + 1
+        d_sa[d_idx] = 0.0
+        d_sb[k - 1 - d_idx] = 1.0
+        d_tmax[0] = max(d_tmax[0], d_sa[d_idx])  # a constant: one value per array
+        if d_idx == 0:
+            d_sa[d_idx] = 2.0
+
+    def loop_all(self, d_idx, d_sb, s_sa, NBRS, N_NBRS):
+        i = declare("int")
+        for i in range(N_NBRS):
+            s_idx = NBRS[i]
+            d_sb[d_idx] += s_sa[s_idx]
+
+
+def test_a_write_at_a_constant_index_warns_naming_the_equation_method_and_line():
+    with pytest.warns(RankDependentWriteWarning) as got:
+        plan_of([Group([WritesFirstX("fluid", None)])])
+    (w,) = got
+    line = WritesFirstX.initialize.__code__.co_firstlineno + 1
+    text = str(w.message)
+    assert text.startswith(f"WritesFirstX.initialize ({__file__}, line {line}): writes "
+                           "d_x[0], an element of the per-particle property 'x' of array "
+                           "'fluid'"), text
+    assert "depends on the particles' order and on the number of ranks" in text
+    assert (w.filename, w.lineno) == (__file__, line)
+
+
+def test_a_loop_counter_index_warns_once_however_many_sources():
+    with pytest.warns(RankDependentWriteWarning) as got:
+        plan_of([Group([WritesByLoopCounter("fluid", ["fluid", "solid"])])])
+    assert len(got) == 1
+    assert "WritesByLoopCounter.loop" in str(got[0].message)
+    assert "writes d_sa[k]" in str(got[0].message)
+
+
+def test_writes_that_follow_the_particle_or_a_constant_do_not_warn():
+    particles = arrays()
+    particles[0].add_constant("tmax", [0.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RankDependentWriteWarning)
+        plan_of([Group([WritesAtParticleIndices("fluid", ["solid"])])], particles=particles)

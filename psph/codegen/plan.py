@@ -18,6 +18,7 @@ import ast
 import difflib
 import inspect
 import re
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -46,6 +47,12 @@ from .translator import (
 )
 
 KERNEL_METHODS = ("kernel", "gradient", "dwdq", "gradient_h")
+
+
+class RankDependentWriteWarning(UserWarning):
+    """A compiled method writes a per-particle property at an index that does
+    not depend on the particle (``d_x[0]``): its result depends on the order
+    of the particles and on the number of MPI ranks."""
 
 #: the arguments only ``loop_all`` has: the neighbours of the destination
 #: particle in one source array (their indices) and how many there are
@@ -265,6 +272,8 @@ class _Builder:
         self.kernel_methods = {m: f"K_{m}" for m in KERNEL_METHODS
                                if callable(getattr(kernel, m, None))}
         self.helper_functions: list[TranslatedFunction] = []
+        #: the constant-index writes warned of (:meth:`warn_constant_writes`)
+        self._warned: set[tuple[Any, ...]] = set()
         #: helper function -> its translation (each is translated once)
         self._helpers: dict[Any, TranslatedFunction] = {}
         self._helper_count = 0
@@ -439,7 +448,34 @@ class _Builder:
             function_writes=function_writes,
             local_args={"s_idx": "long"} if method == "loop_all" else None)
         self.functions.append(fn)
+        self.warn_constant_writes(obj, method, fn, dest, source)
         return Call(obj_index, method, fn, [a for a in argnames if a in types])
+
+    def warn_constant_writes(self, obj: Any, method: str, fn: TranslatedFunction, dest: str,
+                             source: str | None) -> None:
+        """Warn, once per method and line, of a write to a per-particle
+        property at an index that does not depend on the particle (a
+        constant's element, ``d_pmax[0]``, is one value per array: no warning)."""
+        owner = obj.__class__.__name__
+        for name, index, filename, line in fn.constant_writes:
+            arr = dest if name.startswith("d_") else source
+            if arr is None or name[2:] not in self.arrays[arr].properties:
+                continue
+            key = (type(obj), method, name, filename, line)
+            if key in self._warned:
+                continue
+            self._warned.add(key)
+            which = "d_idx" if name.startswith("d_") else "s_idx"
+            warnings.warn_explicit(
+                f"{owner}.{method} ({filename}, line {line}): writes {name}[{index}], an "
+                f"element of the per-particle property {name[2:]!r} of array {arr!r}, at "
+                f"an index that does not depend on the particle ({which}): the method runs "
+                "for every particle, and each writes that same element (the particle that "
+                "comes first, on each MPI rank its own), so the result depends on the "
+                "particles' order and on the number of ranks. Index it with "
+                f"{which}, or keep one value per array in a constant "
+                "(ParticleArray.add_constant) and combine the ranks' values in "
+                "reduce(self, dst, t, dt)", RankDependentWriteWarning, filename, line)
 
     def helpers_of(self, obj: Any
                    ) -> tuple[dict[str, str], dict[str, str], dict[str, set[int]]]:

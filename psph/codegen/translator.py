@@ -160,6 +160,10 @@ class TranslatedFunction:
     origin: str = ""
     #: helper functions the body calls (Python's ``//`` and ``%``), name -> source
     helpers: dict[str, str] = field(default_factory=dict)
+    #: writes to ``d_<prop>`` / ``s_<prop>`` arrays at an index that does not
+    #: depend on the particle (``d_x[0]``): (array argument, index as written,
+    #: file, line), see :func:`constant_index_writes`
+    constant_writes: list[tuple[str, str, str, int]] = field(default_factory=list)
 
     @property
     def arg_names(self) -> list[str]:
@@ -980,7 +984,80 @@ class _Translator:
             written_args={k for k, (a, _) in enumerate(self.args) if a in self.assigned},
             origin=f"{self.owner}.{self.method} from {self.filename}:{self.first_line}",
             helpers=self.helpers,
+            constant_writes=[(name, index, self.filename, self.first_line + line - 1)
+                             for name, index, line in constant_index_writes(self.node)],
         )
+
+
+#: the names whose value differs from particle to particle in a method: its
+#: indices, and ``NBRS`` (the neighbours of ``d_idx``, in ``loop_all``)
+PARTICLE_INDICES = ("d_idx", "s_idx", "NBRS")
+
+
+def _names_in(node: ast.AST) -> set[str]:
+    return {n.id for n in ast.walk(node) if isinstance(n, ast.Name)}
+
+
+def _bound_names(target: ast.AST) -> list[str]:
+    """The plain names a target binds (``a`` and ``b`` of ``a, b = ...``; not
+    the names inside a subscript target ``d_x[i]``)."""
+    if isinstance(target, ast.Name):
+        return [target.id]
+    if isinstance(target, (ast.Tuple, ast.List)):
+        return [n for elt in target.elts for n in _bound_names(elt)]
+    return []
+
+
+def _array_stores(target: ast.AST) -> list[ast.Subscript]:
+    """The ``name[index]`` stores of a target (``d_x[0], d_y[0] = ...`` has two)."""
+    if isinstance(target, ast.Subscript) and isinstance(target.value, ast.Name):
+        return [target]
+    if isinstance(target, (ast.Tuple, ast.List)):
+        return [s for elt in target.elts for s in _array_stores(elt)]
+    return []
+
+
+def constant_index_writes(node: ast.FunctionDef) -> list[tuple[str, str, int]]:
+    """The writes of a method to a particle array argument (``d_<prop>``,
+    ``s_<prop>``) at an index that does not depend on the particle: no
+    :data:`PARTICLE_INDICES` name in it, nor a local whose value comes from
+    one (``d_x[0]``, ``d_au[k]`` with ``k`` from ``range(3)``, ``d_p[i]``
+    with ``i = 0``; not ``d_x[j]`` after ``j = 3 * d_idx + 1``).
+
+    The method runs once for every particle, so every particle writes the
+    same element: the one that happens to come first, on each MPI rank its
+    own. Returns (array argument, index as written, line in ``node``)."""
+    varying = set(PARTICLE_INDICES)
+    binds: list[tuple[list[str], ast.AST]] = []
+    stores: list[ast.Subscript] = []
+    for n in ast.walk(node):
+        targets: list[ast.expr]
+        value: ast.expr
+        if isinstance(n, ast.Assign):
+            targets, value = list(n.targets), n.value
+        elif isinstance(n, (ast.AugAssign, ast.AnnAssign)):
+            targets, value = [n.target], n.value if n.value is not None else n.target
+        elif isinstance(n, ast.For):
+            targets, value = [n.target], n.iter
+        else:
+            continue
+        for t in targets:
+            binds.append((_bound_names(t), value))
+            stores.extend(_array_stores(t))
+    changed = True
+    while changed:  # a local is varying once any value assigned to it is
+        changed = False
+        for names, source in binds:
+            if set(names) - varying and _names_in(source) & varying:
+                varying.update(names)
+                changed = True
+    out = []
+    for st in stores:
+        name = st.value.id  # type: ignore[attr-defined]
+        if name[:2] in ("d_", "s_") and name not in PARTICLE_INDICES and \
+                not _names_in(st.slice) & varying:
+            out.append((name, ast.unparse(st.slice), st.lineno))
+    return out
 
 
 class _ZeroComponents(ast.NodeTransformer):

@@ -979,6 +979,10 @@ class Application:
             self.comm.start_watchdog(self.options.collective_timeout)
         self._lock_output_directory()
         self._setup_logging()
+        if self.comm.rank > 0:
+            # every rank generates the same code: one copy of its warnings is enough
+            from ..codegen.plan import RankDependentWriteWarning
+            warnings.filterwarnings("ignore", category=RankDependentWriteWarning)
         self._report_accepted_options()
         self._share_cores_among_ranks()
         if self._stale_temporaries:
