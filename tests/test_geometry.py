@@ -203,3 +203,53 @@ def test_a_bad_spacing_is_an_error_naming_the_function_and_dx(func, dx):
     with pytest.raises(ValueError, match=rf"^{func}: the particle spacing dx must be a "
                                          rf"positive finite number, got {re.escape(repr(dx))}$"):
         getattr(G, func)(*args, dx=dx)
+
+
+#: every lattice helper, with the arguments besides dx
+LATTICES = {
+    "extrude": ([0.0, 1.0], [0.0, 0.0]), "get_2d_wall": (), "get_2d_tank": (),
+    "get_2d_circle": (), "get_2d_hollow_circle": (), "get_3d_hollow_cylinder": (),
+    "get_2d_block": (), "get_3d_sphere": (), "get_3d_block": (),
+    "get_4digit_naca_airfoil": (), "get_5digit_naca_airfoil": (), "get_naca_wing": (),
+}
+
+
+@pytest.mark.parametrize("func", sorted(LATTICES))
+def test_a_spacing_that_makes_too_many_points_is_an_error_before_allocating(func):
+    """get_2d_tank(dx=1e-9) tried to build ~1e18 points (it filled the
+    memory or failed deep in numpy)."""
+    with pytest.raises(ValueError, match=rf"^{func}: the particle spacing dx=1e-09 would make "
+                                         r"about [0-9.e+]+ points .* more than the limit of "
+                                         r"1e\+08; .*PSPH_MAX_POINTS"):
+        getattr(G, func)(*LATTICES[func], dx=1e-9)
+
+
+def test_the_count_is_named_and_the_limit_can_be_raised(monkeypatch):
+    monkeypatch.delenv("PSPH_MAX_POINTS", raising=False)
+    with pytest.raises(ValueError, match=r"get_2d_tank: .*dx=1e-09 would make about 1e\+18 "
+                                         r"points \(7.45e\+09 GiB per coordinate\)"):
+        G.get_2d_tank(dx=1e-9)
+    assert G.get_3d_block(dx=0.1)[0].size == 1331  # 11**3 points
+    monkeypatch.setattr(G, "MAX_POINTS", 1330)
+    with pytest.raises(ValueError, match="about 1.33e[+]03 points"):
+        G.get_3d_block(dx=0.1)
+    monkeypatch.setenv("PSPH_MAX_POINTS", "1331")  # the variable wins over the attribute
+    assert G.get_3d_block(dx=0.1)[0].size == 1331
+    monkeypatch.setenv("PSPH_MAX_POINTS", "many")
+    with pytest.raises(ValueError, match="PSPH_MAX_POINTS='many' must be a positive number"):
+        G.get_2d_block(dx=0.1)
+
+
+@pytest.mark.parametrize("func", sorted(LATTICES))
+def test_the_count_checked_is_at_least_what_is_made(monkeypatch, func):
+    """The count is of the lattice the helper allocates, so a limit of the
+    points it returns never refuses less."""
+    made = getattr(G, func)(*LATTICES[func], dx=0.05)[0].size
+    monkeypatch.setattr(G, "MAX_POINTS", made - 1)
+    with pytest.raises(ValueError, match=f"^{func}: "):
+        getattr(G, func)(*LATTICES[func], dx=0.05)
+
+
+def test_an_infinite_size_is_no_finite_count():
+    with pytest.raises(ValueError, match="get_2d_block: .* no finite number of points"):
+        G.get_2d_block(dx=0.1, length=float("inf"))

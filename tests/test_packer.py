@@ -119,3 +119,9 @@ def test_ranks_packing_one_scene_at_once_share_one_file():
     if files != ["output_0.1000.npz"]:
         problems.append(f"the preprocess folder holds {files}")
     assert_all_ranks(comm, problems, "packing on ranks")
+
+
+def test_a_spacing_that_makes_too_many_points_is_an_error_before_packing():
+    with pytest.raises(ValueError, match=r"^pack_periodic: the particle spacing dx=1e-09 would "
+                                         r"make about 1e\+18 points"):
+        packer.pack_periodic(1e-9, 1.0, 1.0)

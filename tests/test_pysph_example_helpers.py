@@ -135,3 +135,17 @@ def test_sloshing_data_tables():
             assert np.mean(np.diff(t) > 0) > 0.95
     t, h = st_exp_data.get_faltinsen_data()
     assert 0.0 < t[0] < t[-1] < 10.0 and np.abs(h).max() < 0.2  # metres, a 1 m tank
+
+
+def test_too_many_points_is_an_error_naming_the_helper_before_allocating():
+    for make, name in [(lambda: G.create_2D_tank(0.0, 0.0, 1.0, 1.0, 1e-9), "create_2D_tank"),
+                       (lambda: G.create_2D_filled_region(0.0, 0.0, 1.0, 1.0, 1e-9),
+                        "create_2D_filled_region"),
+                       (lambda: G.create_obstacle(0.0, 1.0, 1.0, 1e-9), "create_obstacle"),
+                       (lambda: G.DamBreak3DGeometry(dx=1e-4).create_particles(),
+                        "DamBreak3DGeometry.create_particles")]:
+        with pytest.raises(ValueError, match=rf"^{name}: the particle spacing dx=(1e-09|0.0001) "
+                                             r"would make about [0-9.e+]+ points"):
+            make()
+    with pytest.raises(ValueError, match=r"^create_2D_tank: the particle spacing dx must be"):
+        G.create_2D_tank(0.0, 0.0, 1.0, 1.0, 0.0)

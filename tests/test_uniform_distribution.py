@@ -58,3 +58,19 @@ def test_number_density_of_the_hexagonal_lattice():
     n = get_number_density_hcp(dx, dy, QuinticSpline(dim=2), 1.0 * dx)
     assert n == pytest.approx(1.0 / (dx * dy), rel=1e-3)
     assert n != pytest.approx(1.0 / (dx * dy), rel=1e-6)  # a sum, not the formula
+
+
+def test_too_many_points_or_a_bad_spacing_is_an_error_naming_the_function():
+    with pytest.raises(ValueError, match=r"^uniform_distribution_hcp2D: the particle spacing "
+                                         r"dx=1e-09 would make about 1\.\d+e\+18 points"):
+        uniform_distribution_hcp2D(1e-9, 0.0, 1.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match=r"^uniform_distribution_hcp2D: .* would make"):
+        uniform_distribution_hcp2D(1e-9, 0.0, 1.0, 0.0, 1.0, adjust=True)
+    with pytest.raises(ValueError, match=r"^uniform_distribution_cubic2D: the particle spacing "
+                                         r"dx=1e-09 would make about 1e\+18 points"):
+        uniform_distribution_cubic2D(1e-9, 0.0, 1.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match=r"^uniform_distribution_cubic2D: the particle spacing "
+                                         r"dx must be a positive finite number, got 0"):
+        uniform_distribution_cubic2D(0, 0.0, 1.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match=r"^get_number_density_hcp: .* would make"):
+        get_number_density_hcp(1e-9, 1e-9, QuinticSpline(dim=2), 1.0)

@@ -12,15 +12,23 @@ and block helpers.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from ..base.particle_array import ParticleArray
 from ..base.utils import get_particle_array_wcsph
+from ..tools.geometry import check_point_count, check_spacing
 
 __all__ = ["create_2D_tank", "create_2D_filled_region", "create_obstacle",
            "DamBreak3DGeometry"]
+
+
+def _steps(lo: float, hi: float, dx: float) -> float:
+    """``len(np.arange(lo, hi, dx))`` without making it (inf if not finite)."""
+    n = (hi - lo) / dx
+    return float(max(0, math.ceil(n))) if math.isfinite(n) else math.inf
 
 
 def _axis(lo: float, hi: float, dx: float) -> np.ndarray:
@@ -33,6 +41,9 @@ def create_2D_tank(x1: float, y1: float, x2: float, y2: float, dx: float
     """One layer of an open rectangular tank: the left wall at ``x1`` and
     the right wall at ``x2`` from ``y1`` to ``y2``, and the bottom at ``y1``
     between them (points in that order: left, bottom, right)."""
+    check_spacing("create_2D_tank", dx)
+    check_point_count("create_2D_tank", dx, 2.0 * _steps(y1, y2 + dx / 2, dx) +
+                      _steps(x1 + dx, x2 - dx + dx / 2, dx))
     ys = np.arange(y1, y2 + dx / 2, dx)
     xb = np.arange(x1 + dx, x2 - dx + dx / 2, dx)
     x = np.concatenate([np.full(ys.size, x1), xb, np.full(ys.size, x2)])
@@ -44,6 +55,9 @@ def create_2D_filled_region(x1: float, y1: float, x2: float, y2: float, dx: floa
                             ) -> tuple[np.ndarray, np.ndarray]:
     """The lattice points of the rectangle ``[x1, x2] x [y1, y2]`` (x
     outer, y inner), flattened."""
+    check_spacing("create_2D_filled_region", dx)
+    check_point_count("create_2D_filled_region", dx, _steps(x1, x2 + dx / 2, dx) *
+                      _steps(y1, y2 + dx / 2, dx))
     xs = _axis(x1, x2 + dx / 2, dx)
     ys = _axis(y1, y2 + dx / 2, dx)
     x, y = np.meshgrid(xs, ys, indexing="ij")
@@ -56,6 +70,9 @@ def create_obstacle(x1: float, x2: float, height: float, dx: float
     one at ``x1`` from ``dx/2``, one at ``x1 - dx/2`` from ``dx`` (``x2`` is
     accepted for PySPH's signature; PySPH leaves the right side out too)."""
     eps = 1e-6
+    check_spacing("create_obstacle", dx)
+    check_point_count("create_obstacle", dx, _steps(dx / 2.0, height + eps, dx) +
+                      _steps(dx, height + dx / 2.0 + eps, dx))
     y_in = np.arange(dx / 2.0, height + eps, dx)
     y_out = np.arange(dx, height + dx / 2.0 + eps, dx)
     x = np.concatenate([np.full(y_in.size, x1), np.full(y_out.size, x1 - dx / 2.0)])
@@ -111,12 +128,16 @@ class DamBreak3DGeometry:
         """``[fluid, boundary, obstacle]`` (``[fluid, boundary]`` without the
         obstacle)."""
         dx = self.dx
+        func = "DamBreak3DGeometry.create_particles"
+        check_spacing(func, dx)
         ghost = self.nboundary_layers * dx
         half = 0.5 * self.container_width
         eps = 0.1 * dx
-        axes = [_axis(-ghost, self.container_length + ghost + eps, dx),
-                _axis(-half - ghost, half + ghost + eps, dx),
-                _axis(-ghost, self.container_height + ghost + eps, dx)]
+        spans = [(-ghost, self.container_length + ghost + eps),
+                 (-half - ghost, half + ghost + eps),
+                 (-ghost, self.container_height + ghost + eps)]
+        check_point_count(func, dx, float(np.prod([_steps(lo, hi, dx) for lo, hi in spans])))
+        axes = [_axis(lo, hi, dx) for lo, hi in spans]
         x, y, z = (a.ravel() for a in np.meshgrid(*axes, indexing="ij"))
         fluid = ((0 < x) & (x <= self.fluid_column_length) & (-half < y) & (y < half) &
                  (0 < z) & (z <= self.fluid_column_height))

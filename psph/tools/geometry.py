@@ -44,7 +44,7 @@ _ORIGIN2 = (0.0, 0.0)
 _ORIGIN3 = (0.0, 0.0, 0.0)
 
 
-def _check_spacing(func: str, dx: Any) -> None:
+def check_spacing(func: str, dx: Any) -> None:
     """An error naming ``func`` unless the spacing ``dx`` is a positive
     finite number: 0 divided by zero deep inside the lattice, a negative or
     NaN one failed in numpy with a message about sample counts, and neither
@@ -56,6 +56,60 @@ def _check_spacing(func: str, dx: Any) -> None:
     if not ok:
         raise ValueError(f"{func}: the particle spacing dx must be a positive finite number, "
                          f"got {dx!r}")
+
+
+#: the most points one helper makes unless told otherwise (a lattice of 10^8
+#: points is 2.4 GB for its three coordinates, before the masks and copies)
+MAX_POINTS = 10**8
+#: the environment variable that overrides :data:`MAX_POINTS`
+MAX_POINTS_VARIABLE = "PSPH_MAX_POINTS"
+
+
+def max_points() -> int:
+    """The most points a geometry helper makes: ``PSPH_MAX_POINTS`` when it
+    is set, else :data:`MAX_POINTS` (which a script may raise)."""
+    raw = os.environ.get(MAX_POINTS_VARIABLE, "").strip()
+    if not raw:
+        return int(MAX_POINTS)
+    try:
+        value = float(raw)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 1):
+        raise ValueError(f"{MAX_POINTS_VARIABLE}={raw!r} must be a positive number of points")
+    return int(value)
+
+
+def check_point_count(func: str, dx: Any, count: float) -> None:
+    """An error naming ``func``, ``dx`` and ``count`` when a lattice of
+    ``count`` points (counted before anything is allocated; inf or NaN when a
+    size is not finite) is more than :func:`max_points`: ``dx=1e-9`` in a
+    unit tank asked for 10^18 points, which filled the memory or failed deep
+    in numpy."""
+    limit = max_points()
+    if count <= limit:
+        return
+    what = (f"about {count:.3g} points ({8.0 * count / 2**30:.3g} GiB per coordinate)"
+            if math.isfinite(count) else "no finite number of points (a size is not finite)")
+    raise ValueError(f"{func}: the particle spacing dx={dx!r} would make {what}, more than "
+                     f"the limit of {limit:.3g}; check dx and the sizes, or raise the limit "
+                     f"({MAX_POINTS_VARIABLE}=N in the environment, or "
+                     "psph.tools.geometry.MAX_POINTS = N)")
+
+
+def _count(*factors: float) -> float:
+    """The product of point counts along axes, in floating point (no
+    overflow; NaN or inf stay so)."""
+    out = 1.0
+    for f in factors:
+        out *= f
+    return out
+
+
+def _steps(span: float, dx: float) -> float:
+    """``len(np.arange(a, a + span, dx))`` without making it."""
+    n = float(span) / float(dx)
+    return float(math.ceil(n)) if math.isfinite(n) else n
 
 
 def distance(point1: Any, point2: Any = _ORIGIN3) -> float:
@@ -92,7 +146,13 @@ def extrude(x: Any, y: Any, dx: float = 0.01, extrude_dist: float = 1.0,
     """Copies of the 2D points ``(x, y)`` on the planes
     ``z = z_center - extrude_dist/2, ... , z_center + extrude_dist/2`` (every
     ``dx``), one plane after the other."""
-    _check_spacing("extrude", dx)
+    check_spacing("extrude", dx)
+    return _extrude(x, y, dx, extrude_dist, z_center, "extrude")
+
+
+def _extrude(x: Any, y: Any, dx: float, extrude_dist: float, z_center: float, func: str
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    check_point_count(func, dx, _count(_steps(extrude_dist + dx / 2.0, dx), np.size(x)))
     z = np.arange(z_center - extrude_dist / 2.0, z_center + (extrude_dist + dx) / 2.0, dx)
     x, y = np.asarray(x), np.asarray(y)
     return np.tile(x, len(z)), np.tile(y, len(z)), np.repeat(z, len(x))
@@ -128,7 +188,8 @@ def get_2d_wall(dx: float = 0.01, center: Any = _ORIGIN2, length: float = 1.0,
                 num_layers: int = 1, up: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """A wall along x centred at ``center``, ``num_layers`` rows of
     particles stacked up (``up``) or down from it."""
-    _check_spacing("get_2d_wall", dx)
+    check_spacing("get_2d_wall", dx)
+    check_point_count("get_2d_wall", dx, _count(_steps(length + dx, dx), num_layers))
     x = np.arange(-length / 2.0, length / 2.0 + dx, dx) + center[0]
     sign = 1.0 if up else -1.0
     y = np.concatenate([np.full(len(x), center[1] + sign * i * dx) if i else
@@ -145,13 +206,15 @@ def get_2d_tank(dx: float = 0.05, base_center: Any = _ORIGIN2, length: float = 1
     outside the ``length x height`` box (``outside``) or inside it;
     ``staggered`` shifts every other column by half a spacing; ``top``
     closes the tank."""
-    _check_spacing("get_2d_tank", dx)
+    check_spacing("get_2d_tank", dx)
     dy = dx
     layers_out = 1 if outside else 0
     if staggered:
         dx = dx / 2.0
     start = layers_out * (1 - num_layers) * dx
     end = layers_out * num_layers * dx + (1 - layers_out) * dx
+    check_point_count("get_2d_tank", dy, _count(_steps(length + end - start, dx),
+                                                _steps(height + end - start, dy)))
     # start + i * step (not np.arange's values, which accumulate the rounding
     # of its first step): the corner points at 0 must be exactly 0, as in
     # PySPH, for the "inside" test below.
@@ -177,7 +240,12 @@ def _grid(r: float, n: int, dim: int) -> list[np.ndarray]:
 def get_2d_circle(dx: float = 0.01, r: float = 0.5, center: Any = _ORIGIN2
                   ) -> tuple[np.ndarray, np.ndarray]:
     """A filled disc of radius ``r`` (the points of a square lattice within it)."""
-    _check_spacing("get_2d_circle", dx)
+    check_spacing("get_2d_circle", dx)
+    return _circle(dx, r, center, "get_2d_circle")
+
+
+def _circle(dx: float, r: float, center: Any, func: str) -> tuple[np.ndarray, np.ndarray]:
+    check_point_count(func, dx, _count(*[2.0 * r / dx + 1.0] * 2))
     x, y = _grid(r, int(2.0 * r / dx) + 1, 2)
     keep = x * x + y * y <= r * r
     return x[keep] + center[0], y[keep] + center[1]
@@ -190,8 +258,14 @@ def get_2d_hollow_circle(dx: float = 0.01, r: float = 1.0, center: Any = _ORIGIN
     circle of radius ``r``.
 
     As in PySPH, the ring is shifted by ``center[0]`` in *both* directions."""
-    _check_spacing("get_2d_hollow_circle", dx)
+    check_spacing("get_2d_hollow_circle", dx)
+    return _hollow_circle(dx, r, center, num_layers, inside, "get_2d_hollow_circle")
+
+
+def _hollow_circle(dx: float, r: float, center: Any, num_layers: int, inside: bool, func: str
+                   ) -> tuple[np.ndarray, np.ndarray]:
     outer = r + dx * num_layers
+    check_point_count(func, dx, _count(*[2.0 * outer / dx + 1.0] * 2))
     x, y = _grid(outer, int(2.0 * outer / dx) + 1, 2)
     r2 = x * x + y * y
     if inside:
@@ -206,15 +280,18 @@ def get_3d_hollow_cylinder(dx: float = 0.01, r: float = 0.5, length: float = 1.0
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A hollow cylinder along z (an extruded :func:`get_2d_hollow_circle`)
     with a closed base (a disc) at ``z = center[2] - length/2``."""
-    _check_spacing("get_3d_hollow_cylinder", dx)
-    xr, yr = get_2d_hollow_circle(dx, r, center[:2], num_layers, inside)
-    x, y, z = extrude(xr, yr, dx, length - dx, center[2] + dx / 2.0)
-    xb, yb = get_2d_circle(dx, r, center[:2])
+    func = "get_3d_hollow_cylinder"
+    check_spacing(func, dx)
+    xr, yr = _hollow_circle(dx, r, center[:2], num_layers, inside, func)
+    xb, yb = _circle(dx, r, center[:2], func)
+    check_point_count(func, dx, _count(_steps(length - dx / 2.0, dx), xr.size) + xb.size)
+    x, y, z = _extrude(xr, yr, dx, length - dx, center[2] + dx / 2.0, func)
     zb = np.full(len(xb), center[2] - length / 2.0)
     return np.concatenate([x, xb]), np.concatenate([y, yb]), np.concatenate([z, zb])
 
 
-def _block(dx: float, sizes: Sequence[float], center: Any) -> list[np.ndarray]:
+def _block(dx: float, sizes: Sequence[float], center: Any, func: str) -> list[np.ndarray]:
+    check_point_count(func, dx, _count(*[s / dx + 1.0 for s in sizes]))
     axes = [np.linspace(-s / 2.0, s / 2.0, int(s / dx) + 1) for s in sizes]
     grids = np.meshgrid(*axes, indexing="ij")
     return [g.ravel() + c for g, c in zip(grids, center)]
@@ -224,15 +301,16 @@ def get_2d_block(dx: float = 0.01, length: float = 1.0, height: float = 1.0,
                  center: Any = _ORIGIN2) -> tuple[np.ndarray, np.ndarray]:
     """A ``length x height`` rectangle of particles centred at ``center``,
     with particles on its edges (``int(length/dx) + 1`` along x)."""
-    _check_spacing("get_2d_block", dx)
-    x, y = _block(dx, (length, height), center)
+    check_spacing("get_2d_block", dx)
+    x, y = _block(dx, (length, height), center, "get_2d_block")
     return x, y
 
 
 def get_3d_sphere(dx: float = 0.01, r: float = 0.5, center: Any = _ORIGIN3
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A filled ball of radius ``r`` (the points of a cubic lattice within it)."""
-    _check_spacing("get_3d_sphere", dx)
+    check_spacing("get_3d_sphere", dx)
+    check_point_count("get_3d_sphere", dx, _count(*[2.0 * r / dx + 1.0] * 3))
     x, y, z = _grid(r, int(2.0 * r / dx) + 1, 3)
     keep = x * x + y * y + z * z <= r * r
     return x[keep] + center[0], y[keep] + center[1], z[keep] + center[2]
@@ -242,8 +320,8 @@ def get_3d_block(dx: float = 0.01, length: float = 1.0, height: float = 1.0,
                  depth: float = 1.0, center: Any = _ORIGIN3
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A ``length x height x depth`` box of particles centred at ``center``."""
-    _check_spacing("get_3d_block", dx)
-    x, y, z = _block(dx, (length, height, depth), center)
+    check_spacing("get_3d_block", dx)
+    x, y, z = _block(dx, (length, height, depth), center, "get_3d_block")
     return x, y, z
 
 
@@ -415,7 +493,7 @@ def _naca5_camber(xn: np.ndarray, series: str) -> tuple[np.ndarray, np.ndarray]:
     return yc, slope
 
 
-def _fill_airfoil(dx: float, c: float, t: float, camber: Any, name: str
+def _fill_airfoil(dx: float, c: float, t: float, camber: Any, name: str, func: str
                   ) -> tuple[np.ndarray, np.ndarray]:
     """The lattice points (spacing ``dx``, rows through ``y = 0``, the first
     column at the leading edge ``x = 0``; column by column) inside the
@@ -424,6 +502,8 @@ def _fill_airfoil(dx: float, c: float, t: float, camber: Any, name: str
     if not (dx > 0 and c > 0):
         raise ValueError(f"NACA airfoil {name!r}: dx and the chord must be positive, got "
                          f"dx={dx!r}, c={c!r}")
+    check_point_count(func, dx, _count(c / dx + 1.5, 2.0 * math.ceil(c / dx) + 1.0)
+                      if math.isfinite(c / dx) else c / dx)
     # The surfaces, offset normal to the camber line, on a cosine-spaced chord.
     xn = 0.5 * (1.0 - np.cos(np.linspace(0.0, np.pi, 4001)))
     yt = _naca_thickness(xn, t)
@@ -454,6 +534,11 @@ def get_4digit_naca_airfoil(dx: float = 0.01, airfoil: str = "0012", c: float = 
     camber line unscaled by the chord and moves each lattice point along x;
     psph scales the whole section by the chord and keeps the lattice.
     """
+    return _naca4_airfoil(dx, airfoil, c, "get_4digit_naca_airfoil")
+
+
+def _naca4_airfoil(dx: float, airfoil: str, c: float, func: str
+                   ) -> tuple[np.ndarray, np.ndarray]:
     a = str(airfoil)
     t = _naca_thickness_digits(a, 2)
     if len(a) < 4 or not a[:2].isdigit() or t is None:
@@ -462,7 +547,7 @@ def get_4digit_naca_airfoil(dx: float = 0.01, airfoil: str = "0012", c: float = 
     if (m == 0.0) != (p == 0.0):
         raise ValueError(f"NACA 4-digit airfoil {airfoil!r}: a cambered section needs both "
                          f"its camber and its position")
-    return _fill_airfoil(dx, c, t, lambda xn: _naca4_camber(xn, m, p), a)
+    return _fill_airfoil(dx, c, t, lambda xn: _naca4_camber(xn, m, p), a, func)
 
 
 def get_5digit_naca_airfoil(dx: float = 0.01, airfoil: str = "23112", c: float = 1.0
@@ -475,6 +560,11 @@ def get_5digit_naca_airfoil(dx: float = 0.01, airfoil: str = "23112", c: float =
     normal camber line, 1 for a reflexed one, ``TT``: thickness in % of the
     chord.
     """
+    return _naca5_airfoil(dx, airfoil, c, "get_5digit_naca_airfoil")
+
+
+def _naca5_airfoil(dx: float, airfoil: str, c: float, func: str
+                   ) -> tuple[np.ndarray, np.ndarray]:
     a = str(airfoil)
     t = _naca_thickness_digits(a, 3)
     if len(a) < 5 or not a[:3].isdigit() or t is None:
@@ -482,7 +572,7 @@ def get_5digit_naca_airfoil(dx: float = 0.01, airfoil: str = "23112", c: float =
     if a[1:3] not in _NACA5_CAMBER:
         raise ValueError(f"NACA 5-digit airfoil {airfoil!r}: the second digit must be 1-5 "
                          f"and the third 0 or 1 (reflexed from 2 on)")
-    return _fill_airfoil(dx, c, t, lambda xn: _naca5_camber(xn, a[:3]), a)
+    return _fill_airfoil(dx, c, t, lambda xn: _naca5_camber(xn, a[:3]), a, func)
 
 
 def get_naca_wing(dx: float = 0.01, airfoil: str = "0012", span: float = 1.0,
@@ -491,14 +581,16 @@ def get_naca_wing(dx: float = 0.01, airfoil: str = "0012", span: float = 1.0,
     (:func:`get_4digit_naca_airfoil`, :func:`get_5digit_naca_airfoil`)
     extruded over ``span`` along z (centred on z = 0)."""
     a = str(airfoil)
+    func = "get_naca_wing"
+    check_spacing(func, dx)
     if len(a) == 4:
-        x, y = get_4digit_naca_airfoil(dx, a, chord)
+        x, y = _naca4_airfoil(dx, a, chord, func)
     elif len(a) == 5:
-        x, y = get_5digit_naca_airfoil(dx, a, chord)
+        x, y = _naca5_airfoil(dx, a, chord, func)
     else:
         raise ValueError(f"get_naca_wing: airfoil {airfoil!r} is neither a 4- nor a 5-digit "
                          f"NACA section")
-    return extrude(x, y, dx, span)
+    return _extrude(x, y, dx, span, 0.0, func)
 
 
 def box_wall_normals(x: np.ndarray, y: np.ndarray, width: float) -> np.ndarray:

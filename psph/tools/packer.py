@@ -51,6 +51,7 @@ from ..base.nnps import DomainManager
 from ..base.utils import get_particle_array
 from ..sph.equation import Equation, Group
 from ..sph.iisph import NumberDensity
+from .geometry import check_point_count
 from .sph_evaluator import SPHEvaluator
 
 __all__ = ["PackingForce", "pack_periodic", "get_packing_folders", "readdata",
@@ -199,6 +200,10 @@ def pack_periodic(dx: float, L: float, B: float, H: float = 0.0, dim: int = 2,
     if not dx > 0.0:
         raise ValueError(f"pack_periodic: dx must be positive, got {dx}")
     lo, hi = _box(L, B, H, dim)
+    check_point_count("pack_periodic", dx,
+                      float(np.prod([max(1.0, round((hi[d] - lo[d]) / dx))
+                                     if math.isfinite((hi[d] - lo[d]) / dx) else math.inf
+                                     for d in range(dim)])))
     pb = 1.0 if pb is None else pb
     nu = (0.2 if dim == 2 else 0.5) / dx if nu is None else nu
     k = (0.004 if dim == 2 else 0.006) * dx if k is None else k
