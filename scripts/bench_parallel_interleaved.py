@@ -1,0 +1,222 @@
+"""The 2-rank speedup with the host's drifts taken out: serial and 2-rank
+steps interleaved in one job.
+
+On a shared virtual machine a core's speed drifts by up to 1.5x for seconds
+to minutes, each core on its own. Whole-process runs one after the other
+(``scripts/bench_parallel.py``) then compare a serial run on a fast core
+with a 2-rank run on a slow one, and a speedup read from them is mostly the
+drift. Here one ``mpiexec -n 2`` job holds, on every rank, the 2-rank dam
+break (its half of it, on both ranks' communicator) and a whole serial copy
+of the same scene (on a one-rank communicator), and steps them in cycles of
+three blocks of ``--block`` steps:
+
+1. the 2-rank run, both ranks stepping it;
+2. rank 0's serial copy, while rank 1 sleeps;
+3. rank 1's serial copy, while rank 0 sleeps.
+
+All three advance by one block a cycle, so they stay at the same stage of
+the flow. A block's steps are timed from one step's start to the next's
+(the first of each block, after the switch, is not kept, nor is the first
+cycle). The speedup of a cycle is the mean serial step of the two cores
+over the 2-rank step of that cycle; rebalances and balancer checks are in
+the 2-rank steps as in any run. The figure is the median over cycles, with
+the spread of the cycles as its noise.
+
+Usage::
+
+    mpiexec is started by the script itself:
+    python scripts/bench_parallel_interleaved.py [--dx 0.01] [--cycles 15] [--block 20]
+        [--json FILE] [-- EXAMPLE OPTIONS, for example --wall dynamic]
+
+(internally, ``--worker`` is each rank's entry point.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+EXAMPLE = os.path.join(ROOT, "examples", "dam_break.py")
+sys.path.insert(0, ROOT)
+
+
+def example_argv(dx: float, out: str, extra: list[str]) -> list[str]:
+    return ["-d", out, "-q", "--no-plot", "--dx", repr(dx), "--disable-output", *extra]
+
+
+class StepClock:
+    """Step times of the block being stepped: intervals between consecutive
+    steps' starts; :meth:`start_block` forgets the last start, so that a
+    switch between runs is never timed, and the block's first step is
+    dropped with it."""
+
+    def __init__(self) -> None:
+        self.block: list[float] | None = None
+        self.last: float | None = None
+        self.skip = False
+
+    def start_block(self) -> list[float]:
+        self.block, self.last, self.skip = [], None, True
+        return self.block
+
+    def pre_step(self) -> None:
+        now = time.perf_counter()
+        if self.last is not None and self.block is not None:
+            if self.skip:
+                self.skip = False
+            else:
+                self.block.append(now - self.last)
+        self.last = now
+
+
+def worker(dx: float, cycles: int, block: int, out: str, extra: list[str]) -> None:
+    from psph.parallel.communicator import get_communicator
+    world = get_communicator()
+    if world.size != 2:
+        raise SystemExit(f"bench_parallel_interleaved --worker: needs 2 ranks, has {world.size}")
+    other = 1 - world.rank
+    solo = world.split(world.rank)
+    spec = importlib.util.spec_from_file_location("dam_break_example", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, os.path.dirname(EXAMPLE))
+    spec.loader.exec_module(module)
+
+    def timed(clock: StepClock):
+        class Timed(module.DamBreak2D):
+            def pre_step(self, solver) -> None:
+                clock.pre_step()
+        return Timed
+
+    serial_clock, parallel_clock = StepClock(), StepClock()
+    # the serial copy first: a one-rank application takes the job's abort
+    # hook away at its set-up, the 2-rank one puts it back
+    serial = timed(serial_clock)(fname="dam_break", comm=solo)
+    serial.setup(example_argv(dx, os.path.join(out, f"serial{world.rank}"), extra))
+    parallel = timed(parallel_clock)(fname="dam_break", comm=world)
+    parallel.setup(example_argv(dx, os.path.join(out, "parallel"), extra))
+    if parallel.comm.size != 2 or serial.comm.size != 1:
+        raise SystemExit("bench_parallel_interleaved: the runs did not get 2 and 1 ranks")
+
+    from psph.base import reduce_array
+    # The reductions' combining function is one per process, the last
+    # set-up's: the 2-rank run's allreduce. The serial copy's blocks run
+    # with none (as its own set-up had it), the 2-rank run's with it.
+    reducers = {id(serial): None, id(parallel): reduce_array._parallel_reducer}
+
+    def advance(app, clock: StepClock) -> list[float]:
+        times = clock.start_block()
+        solver = app.solver
+        solver.set_max_steps(solver.iteration + block)
+        reduce_array.set_parallel_reducer(reducers[id(app)])
+        solver.solve(show_progress=False)
+        # later blocks go on from the state reached: no second initial
+        # evaluation, nothing written
+        solver.integrator.initial_acceleration = lambda t, dt: None
+        return times
+
+    def wait_for(tag: int) -> None:
+        # sleep while the other rank steps its serial copy: a blocking
+        # receive would spin and take the core that copy is timed on
+        request = world.mpi_comm.irecv(source=other, tag=tag)
+        while not request.test()[0]:
+            time.sleep(0.0005)
+
+    record: dict = {"parallel": [], "serial": [], "rank": world.rank,
+                    "local": [], "rebalances": None}
+    for _ in range(cycles):
+        record["parallel"].append(advance(parallel, parallel_clock))
+        if world.rank == 0:
+            record["serial"].append(advance(serial, serial_clock))
+            world.mpi_comm.send(None, dest=1, tag=1)
+            wait_for(2)
+        else:
+            wait_for(1)
+            record["serial"].append(advance(serial, serial_clock))
+            world.mpi_comm.send(None, dest=0, tag=2)
+    pm = parallel.parallel_manager
+    record["rebalances"] = pm.balancer.n_rebalances if pm is not None else None
+    record["iterations"] = [parallel.solver.iteration, serial.solver.iteration]
+    with open(os.path.join(out, f"record{world.rank}.json"), "w") as fh:
+        json.dump(record, fh)
+    world.barrier()
+
+
+def analyse(records: list[dict]) -> dict:
+    """Per cycle (the first dropped): the mean 2-rank step (rank 0's and
+    rank 1's clocks averaged: the ranks are synced) and each core's mean
+    serial step; the speedup of each cycle and their median."""
+    mean = statistics.fmean
+    cycles = []
+    for c in range(1, len(records[0]["parallel"])):
+        par = mean(mean(r["parallel"][c]) for r in records)
+        ser = [mean(r["serial"][c]) for r in records]
+        cycles.append({"parallel": par, "serial": ser, "speedup": mean(ser) / par})
+    speedups = sorted(c["speedup"] for c in cycles)
+    n = len(speedups)
+    return {"cycles": cycles, "speedup": statistics.median(speedups),
+            "speedup_quartiles": [speedups[n // 4], speedups[(3 * n) // 4]],
+            "speedup_range": [speedups[0], speedups[-1]],
+            "parallel_ms": 1e3 * statistics.median(c["parallel"] for c in cycles),
+            "serial_ms": [1e3 * statistics.median(c["serial"][r] for c in cycles)
+                          for r in range(2)]}
+
+
+def main() -> None:
+    argv = sys.argv[1:]
+    extra: list[str] = []
+    if "--" in argv:
+        k = argv.index("--")
+        argv, extra = argv[:k], argv[k + 1:]
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--dx", type=float, default=0.01)
+    parser.add_argument("--cycles", type=int, default=15)
+    parser.add_argument("--block", type=int, default=20, help="steps per block")
+    parser.add_argument("--json", help="write the cycles here")
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--out", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if not args.dx > 0 or args.cycles < 2 or args.block < 3:
+        parser.error("--dx must be > 0, --cycles >= 2, --block >= 3")
+    if args.worker:
+        worker(args.dx, args.cycles, args.block, args.out, extra)
+        return
+    from psph.parallel.launcher import mpiexec_command
+    out = tempfile.mkdtemp(prefix="psph-interleaved-")
+    cmd = [*mpiexec_command(2), sys.executable, os.path.abspath(__file__), "--worker",
+           "--dx", repr(args.dx), "--cycles", str(args.cycles), "--block", str(args.block),
+           "--out", out, "--", *extra]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    records = []
+    for r in range(2):
+        with open(os.path.join(out, f"record{r}.json")) as fh:
+            records.append(json.load(fh))
+    shutil.rmtree(out, ignore_errors=True)
+    res = analyse(records)
+    for k, c in enumerate(res["cycles"]):
+        print(f"cycle {k + 2}: 2 ranks {1e3 * c['parallel']:.3f} ms/step, serial "
+              f"{1e3 * c['serial'][0]:.3f} (core of rank 0) / {1e3 * c['serial'][1]:.3f} "
+              f"(rank 1): speedup {c['speedup']:.3f}")
+    q, rng = res["speedup_quartiles"], res["speedup_range"]
+    print(f"dx {args.dx}, {args.cycles} cycles of 3 x {args.block} steps "
+          f"({' '.join(extra) or 'default options'}); iterations {records[0]['iterations']}, "
+          f"rebalances {records[0]['rebalances']}: 2 ranks {res['parallel_ms']:.3f} ms/step, "
+          f"serial {res['serial_ms'][0]:.3f} / {res['serial_ms'][1]:.3f}: speedup "
+          f"{res['speedup']:.3f} (median of {len(res['cycles'])} cycles; quartiles "
+          f"{q[0]:.3f}-{q[1]:.3f}, range {rng[0]:.3f}-{rng[1]:.3f})")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"dx": args.dx, "block": args.block, "extra": extra, **res,
+                       "iterations": records[0]["iterations"]}, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

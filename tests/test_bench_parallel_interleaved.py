@@ -1,0 +1,54 @@
+"""scripts/bench_parallel_interleaved.py: serial and 2-rank steps in
+alternating blocks of one job (a short run here; the figures are in
+docs/performance.md)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
+
+import bench_parallel_interleaved as bpi  # noqa: E402
+
+SCRIPT = os.path.join(ROOT, "scripts", "bench_parallel_interleaved.py")
+
+
+def test_the_three_runs_advance_together_and_every_cycle_has_its_speedup(tmp_path):
+    out = tmp_path / "cycles.json"
+    env = {k: v for k, v in os.environ.items() if k != "PSPH_NO_MPI"}
+    proc = subprocess.run([sys.executable, SCRIPT, "--dx", "0.06", "--cycles", "3",
+                           "--block", "4", "--json", str(out)],
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    # the 2-rank run and each serial copy took 3 blocks of 4 steps
+    assert data["iterations"] == [12, 12]
+    assert len(data["cycles"]) == 2          # the first cycle is dropped
+    for c in data["cycles"]:
+        assert c["parallel"] > 0 and min(c["serial"]) > 0
+        assert c["speedup"] == pytest.approx(sum(c["serial"]) / 2 / c["parallel"])
+    assert "speedup" in proc.stdout and "median of 2 cycles" in proc.stdout
+
+
+def test_a_switch_between_runs_is_never_timed():
+    clock = bpi.StepClock()
+    block = clock.start_block()
+    for _ in range(4):
+        clock.pre_step()
+    # 4 starts: 3 intervals, the first (after the switch) dropped
+    assert len(block) == 2
+    second = clock.start_block()
+    clock.pre_step()
+    assert second == [] and len(block) == 2
+
+
+def test_the_speedup_of_a_cycle_is_the_cores_mean_serial_step_over_the_2_rank_step():
+    rec = [{"parallel": [[9.0], [2.0, 2.0], [4.0]], "serial": [[1.0], [3.0], [6.0]]},
+           {"parallel": [[9.0], [2.0, 2.0], [4.0]], "serial": [[1.0], [5.0], [10.0]]}]
+    res = bpi.analyse(rec)
+    assert [c["speedup"] for c in res["cycles"]] == [2.0, 2.0]
+    assert res["serial_ms"] == [pytest.approx(4500.0), pytest.approx(7500.0)]
