@@ -22,11 +22,19 @@ over the 2-rank step of that cycle; rebalances and balancer checks are in
 the 2-rank steps as in any run. The figure is the median over cycles, with
 the spread of the cycles as its noise.
 
+``--bound`` adds, every cycle, the bound of ``scripts/bench_machine_limit.py``
+taken at the same moment: a serial copy at ``dx * sqrt(2)`` (a 2-rank run's
+share of the work) on every rank, stepped one block with the two ranks
+together (two allreduces a step, a psph step's sync points) and one block
+each alone; ``2 x alone / together`` is the speedup a perfectly split,
+overhead-free code could have on these cores then, and the speedup over
+it is the share of that which psph gets.
+
 Usage::
 
     mpiexec is started by the script itself:
     python scripts/bench_parallel_interleaved.py [--dx 0.01] [--cycles 15] [--block 20]
-        [--json FILE] [-- EXAMPLE OPTIONS, for example --wall dynamic]
+        [--bound] [--json FILE] [-- EXAMPLE OPTIONS, for example --wall dynamic]
 
 (internally, ``--worker`` is each rank's entry point.)
 """
@@ -36,6 +44,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import math
 import os
 import shutil
 import statistics
@@ -78,7 +87,8 @@ class StepClock:
         self.last = now
 
 
-def worker(dx: float, cycles: int, block: int, out: str, extra: list[str]) -> None:
+def worker(dx: float, cycles: int, block: int, out: str, extra: list[str],
+           bound: bool = False) -> None:
     from psph.parallel.communicator import get_communicator
     world = get_communicator()
     if world.size != 2:
@@ -90,17 +100,31 @@ def worker(dx: float, cycles: int, block: int, out: str, extra: list[str]) -> No
     sys.path.insert(0, os.path.dirname(EXAMPLE))
     spec.loader.exec_module(module)
 
-    def timed(clock: StepClock):
+    def timed(clock: StepClock, synced: dict | None = None):
         class Timed(module.DamBreak2D):
             def pre_step(self, solver) -> None:
                 clock.pre_step()
-        return Timed
+
+        class Synced(Timed):
+            def post_step(self, solver) -> None:
+                # the half-size pair stepping together: a psph step's two
+                # sync points, and nothing else of a parallel step
+                if synced["on"]:
+                    world.allreduce(0.0, "max")
+                    world.allreduce(0.0, "max")
+        return Timed if synced is None else Synced
 
     serial_clock, parallel_clock = StepClock(), StepClock()
     # the serial copy first: a one-rank application takes the job's abort
     # hook away at its set-up, the 2-rank one puts it back
     serial = timed(serial_clock)(fname="dam_break", comm=solo)
     serial.setup(example_argv(dx, os.path.join(out, f"serial{world.rank}"), extra))
+    half_clock, half_synced = StepClock(), {"on": False}
+    half = None
+    if bound:
+        half = timed(half_clock, half_synced)(fname="dam_break", comm=solo)
+        half.setup(example_argv(dx * math.sqrt(2.0), os.path.join(out, f"half{world.rank}"),
+                                extra))
     parallel = timed(parallel_clock)(fname="dam_break", comm=world)
     parallel.setup(example_argv(dx, os.path.join(out, "parallel"), extra))
     if parallel.comm.size != 2 or serial.comm.size != 1:
@@ -110,7 +134,7 @@ def worker(dx: float, cycles: int, block: int, out: str, extra: list[str]) -> No
     # The reductions' combining function is one per process, the last
     # set-up's: the 2-rank run's allreduce. The serial copy's blocks run
     # with none (as its own set-up had it), the 2-rank run's with it.
-    reducers = {id(serial): None, id(parallel): reduce_array._parallel_reducer}
+    reducers = {id(serial): None, id(half): None, id(parallel): reduce_array._parallel_reducer}
 
     def advance(app, clock: StepClock) -> list[float]:
         times = clock.start_block()
@@ -130,18 +154,28 @@ def worker(dx: float, cycles: int, block: int, out: str, extra: list[str]) -> No
         while not request.test()[0]:
             time.sleep(0.0005)
 
-    record: dict = {"parallel": [], "serial": [], "rank": world.rank,
-                    "local": [], "rebalances": None}
-    for _ in range(cycles):
-        record["parallel"].append(advance(parallel, parallel_clock))
+    def each_alone(app, clock: StepClock) -> list[float]:
+        """Rank 0 steps ``app`` while rank 1 sleeps, then the other way."""
         if world.rank == 0:
-            record["serial"].append(advance(serial, serial_clock))
+            times = advance(app, clock)
             world.mpi_comm.send(None, dest=1, tag=1)
             wait_for(2)
         else:
             wait_for(1)
-            record["serial"].append(advance(serial, serial_clock))
+            times = advance(app, clock)
             world.mpi_comm.send(None, dest=0, tag=2)
+        return times
+
+    record: dict = {"parallel": [], "serial": [], "half_together": [], "half_alone": [],
+                    "rank": world.rank, "rebalances": None}
+    for _ in range(cycles):
+        record["parallel"].append(advance(parallel, parallel_clock))
+        record["serial"].append(each_alone(serial, serial_clock))
+        if half is not None:
+            half_synced["on"] = True
+            record["half_together"].append(advance(half, half_clock))
+            half_synced["on"] = False
+            record["half_alone"].append(each_alone(half, half_clock))
     pm = parallel.parallel_manager
     record["rebalances"] = pm.balancer.n_rebalances if pm is not None else None
     record["iterations"] = [parallel.solver.iteration, serial.solver.iteration]
@@ -159,10 +193,20 @@ def analyse(records: list[dict]) -> dict:
     for c in range(1, len(records[0]["parallel"])):
         par = mean(mean(r["parallel"][c]) for r in records)
         ser = [mean(r["serial"][c]) for r in records]
-        cycles.append({"parallel": par, "serial": ser, "speedup": mean(ser) / par})
+        row = {"parallel": par, "serial": ser, "speedup": mean(ser) / par}
+        if records[0].get("half_together"):
+            together = mean(mean(r["half_together"][c]) for r in records)
+            alone = mean(mean(r["half_alone"][c]) for r in records)
+            row["bound"] = 2.0 * alone / together
+            row["share_of_bound"] = row["speedup"] / row["bound"]
+        cycles.append(row)
     speedups = sorted(c["speedup"] for c in cycles)
     n = len(speedups)
-    return {"cycles": cycles, "speedup": statistics.median(speedups),
+    res: dict = {}
+    if "bound" in cycles[0]:
+        res["bound"] = statistics.median(c["bound"] for c in cycles)
+        res["share_of_bound"] = statistics.median(c["share_of_bound"] for c in cycles)
+    return {**res, "cycles": cycles, "speedup": statistics.median(speedups),
             "speedup_quartiles": [speedups[n // 4], speedups[(3 * n) // 4]],
             "speedup_range": [speedups[0], speedups[-1]],
             "parallel_ms": 1e3 * statistics.median(c["parallel"] for c in cycles),
@@ -180,6 +224,8 @@ def main() -> None:
     parser.add_argument("--dx", type=float, default=0.01)
     parser.add_argument("--cycles", type=int, default=15)
     parser.add_argument("--block", type=int, default=20, help="steps per block")
+    parser.add_argument("--bound", action="store_true",
+                        help="also a half-size serial pair (the machine's bound) each cycle")
     parser.add_argument("--json", help="write the cycles here")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
@@ -187,13 +233,13 @@ def main() -> None:
     if not args.dx > 0 or args.cycles < 2 or args.block < 3:
         parser.error("--dx must be > 0, --cycles >= 2, --block >= 3")
     if args.worker:
-        worker(args.dx, args.cycles, args.block, args.out, extra)
+        worker(args.dx, args.cycles, args.block, args.out, extra, args.bound)
         return
     from psph.parallel.launcher import mpiexec_command
     out = tempfile.mkdtemp(prefix="psph-interleaved-")
     cmd = [*mpiexec_command(2), sys.executable, os.path.abspath(__file__), "--worker",
            "--dx", repr(args.dx), "--cycles", str(args.cycles), "--block", str(args.block),
-           "--out", out, "--", *extra]
+           "--out", out, *(["--bound"] if args.bound else []), "--", *extra]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     records = []
     for r in range(2):
@@ -204,7 +250,8 @@ def main() -> None:
     for k, c in enumerate(res["cycles"]):
         print(f"cycle {k + 2}: 2 ranks {1e3 * c['parallel']:.3f} ms/step, serial "
               f"{1e3 * c['serial'][0]:.3f} (core of rank 0) / {1e3 * c['serial'][1]:.3f} "
-              f"(rank 1): speedup {c['speedup']:.3f}")
+              f"(rank 1): speedup {c['speedup']:.3f}"
+              + (f", bound {c['bound']:.3f}" if "bound" in c else ""))
     q, rng = res["speedup_quartiles"], res["speedup_range"]
     print(f"dx {args.dx}, {args.cycles} cycles of 3 x {args.block} steps "
           f"({' '.join(extra) or 'default options'}); iterations {records[0]['iterations']}, "
@@ -212,6 +259,10 @@ def main() -> None:
           f"serial {res['serial_ms'][0]:.3f} / {res['serial_ms'][1]:.3f}: speedup "
           f"{res['speedup']:.3f} (median of {len(res['cycles'])} cycles; quartiles "
           f"{q[0]:.3f}-{q[1]:.3f}, range {rng[0]:.3f}-{rng[1]:.3f})")
+    if "bound" in res:
+        print(f"the machine's bound (a half-size serial pair, 2 x alone / together): "
+              f"{res['bound']:.3f}; the speedup over the bound, per cycle: median "
+              f"{res['share_of_bound']:.3f}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"dx": args.dx, "block": args.block, "extra": extra, **res,

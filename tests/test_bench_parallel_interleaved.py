@@ -21,7 +21,7 @@ def test_the_three_runs_advance_together_and_every_cycle_has_its_speedup(tmp_pat
     out = tmp_path / "cycles.json"
     env = {k: v for k, v in os.environ.items() if k != "PSPH_NO_MPI"}
     proc = subprocess.run([sys.executable, SCRIPT, "--dx", "0.06", "--cycles", "3",
-                           "--block", "4", "--json", str(out)],
+                           "--block", "4", "--bound", "--json", str(out)],
                           capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
     data = json.loads(out.read_text())
@@ -31,7 +31,11 @@ def test_the_three_runs_advance_together_and_every_cycle_has_its_speedup(tmp_pat
     for c in data["cycles"]:
         assert c["parallel"] > 0 and min(c["serial"]) > 0
         assert c["speedup"] == pytest.approx(sum(c["serial"]) / 2 / c["parallel"])
+        assert c["bound"] > 0 and c["share_of_bound"] == pytest.approx(
+            c["speedup"] / c["bound"])
+    assert data["bound"] > 0
     assert "speedup" in proc.stdout and "median of 2 cycles" in proc.stdout
+    assert "the machine's bound" in proc.stdout
 
 
 def test_a_switch_between_runs_is_never_timed():
@@ -51,4 +55,15 @@ def test_the_speedup_of_a_cycle_is_the_cores_mean_serial_step_over_the_2_rank_st
            {"parallel": [[9.0], [2.0, 2.0], [4.0]], "serial": [[1.0], [5.0], [10.0]]}]
     res = bpi.analyse(rec)
     assert [c["speedup"] for c in res["cycles"]] == [2.0, 2.0]
+    assert "bound" not in res
+
+
+def test_the_bound_is_twice_the_half_pair_alone_over_together():
+    rec = [{"parallel": [[1.0], [2.0]], "serial": [[1.0], [3.0]],
+            "half_together": [[1.0], [1.0]], "half_alone": [[1.0], [0.8]]},
+           {"parallel": [[1.0], [2.0]], "serial": [[1.0], [3.0]],
+            "half_together": [[1.0], [1.0]], "half_alone": [[1.0], [1.0]]}]
+    res = bpi.analyse(rec)
+    assert res["bound"] == pytest.approx(1.8)
+    assert res["share_of_bound"] == pytest.approx(1.5 / 1.8)
     assert res["serial_ms"] == [pytest.approx(4500.0), pytest.approx(7500.0)]
