@@ -56,6 +56,7 @@ def test_the_speedup_of_a_cycle_is_the_cores_mean_serial_step_over_the_2_rank_st
     res = bpi.analyse(rec)
     assert [c["speedup"] for c in res["cycles"]] == [2.0, 2.0]
     assert "bound" not in res
+    assert res["serial_ms"] == [pytest.approx(4500.0), pytest.approx(7500.0)]
 
 
 def test_the_bound_is_twice_the_half_pair_alone_over_together():
@@ -66,4 +67,3 @@ def test_the_bound_is_twice_the_half_pair_alone_over_together():
     res = bpi.analyse(rec)
     assert res["bound"] == pytest.approx(1.8)
     assert res["share_of_bound"] == pytest.approx(1.5 / 1.8)
-    assert res["serial_ms"] == [pytest.approx(4500.0), pytest.approx(7500.0)]
