@@ -140,10 +140,30 @@ def trace(example: str, argv: list[str], model_every: int = 50,
         return due
 
     balancer.check_measured = recorded_check_measured  # type: ignore[method-assign]
+    do_rebalance = balancer._do_rebalance
+    rebalances: list[tuple] = []
+
+    def recorded_do_rebalance(weights: Any) -> None:
+        # (the check's measured imbalance, noise and reckoned gain: the
+        # state it was taken in)
+        before = (balancer.last_imbalance, balancer.last_noise, balancer.last_gain,
+                  balancer.rebalance_seconds)
+        t0 = time.perf_counter()
+        do_rebalance(weights)
+        mine = time.perf_counter() - t0
+        pm = solver.parallel_manager
+        dec = getattr(pm, "decomposition", None)
+        moved = sum(s for s, _ in getattr(pm, "last_migration", {}).values())
+        rebalances.append((solver.iteration,) + before + (
+            balancer.rebalance_seconds, mine,
+            dec.imbalance if dec is not None else float("nan"), int(moved)))
+
+    balancer._do_rebalance = recorded_do_rebalance  # type: ignore[method-assign]
     solver.add_pre_step_callback(mark)
     app.run(argv)
     mark(solver)
     mine = {"rank": comm.rank, "steps": steps, "checks": checks, "model": model,
+            "rebalances": rebalances,
             "steps_time": solver.timing["steps"], "nsteps": solver.timing["nsteps"],
             "n_local": {pa.name: pa.num_real_particles for pa in solver.particles},
             "n_copies": {pa.name: pa.get_number_of_particles() - pa.num_real_particles
@@ -201,6 +221,71 @@ def windows(record: dict[str, Any], window: int = 50) -> list[dict[str, Any]]:
     return out
 
 
+def _busy_imbalance(ranks: list[dict[str, np.ndarray]], lo: int, hi: int) -> float:
+    """``max/mean - 1`` of the ranks' busy seconds summed over steps
+    ``[lo, hi)`` (step indices from 0; nan when empty)."""
+    if hi <= lo:
+        return float("nan")
+    busy = np.array([float(r["busy"][lo:hi].sum()) for r in ranks])
+    return float(busy.max() / busy.mean() - 1.0) if busy.mean() > 0 else 0.0
+
+
+def rebalance_rows(record: dict[str, Any], before: int = 50, settle: int = 1
+                   ) -> list[dict[str, Any]]:
+    """Per rebalance: whether it paid.
+
+    For the rebalance in step ``s`` (its time falls in that step): the
+    imbalance its check measured and the noise of it; the busy imbalance
+    (``max/mean - 1`` of the ranks' busy sums) over the up to ``before``
+    steps before it (from the last rebalance on) and over the steps after
+    it (``settle`` steps left out) to the next rebalance or the end; its
+    cost (the slowest rank's wall of step ``s`` less the median wall of the
+    5 steps either side, and the balancer's own clock of it); the steps
+    until the next; and what it saved: the fall of the imbalance times the
+    mean busy seconds per step after it times those steps (the busiest
+    rank's excess over the mean is what the others wait for)."""
+    ranks = [per_step(r) for r in record["ranks"]]
+    n = min(len(r["wall"]) for r in ranks)
+    wall = np.max([r["wall"][:n] for r in ranks], axis=0)
+    mean_busy = np.mean([r["busy"][:n] for r in ranks], axis=0)
+    events = record["ranks"][0].get("rebalances", [])
+    steps = [int(e[0]) for e in events]
+    rows = []
+    for i, e in enumerate(events):
+        s = steps[i] - 1  # the step's index
+        prev = steps[i - 1] if i else 0  # (index of the step after the last one)
+        nxt = steps[i + 1] - 1 if i + 1 < len(steps) else n
+        lo_b = max(prev + settle, s - before)
+        lo_a, hi_a = s + 1 + settle, nxt
+        around = np.r_[wall[max(s - 5, 0):s], wall[s + 2:s + 7]]
+        cost = float(wall[s] - np.median(around)) if around.size and s < n else float("nan")
+        imb_b, imb_a = _busy_imbalance(ranks, lo_b, s), _busy_imbalance(ranks, lo_a, hi_a)
+        per_step_busy = float(mean_busy[lo_a:hi_a].mean()) if hi_a > lo_a else float("nan")
+        until = nxt - s
+        saved = (imb_b - imb_a) * per_step_busy * until
+        rows.append({"step": steps[i], "checked": e[1], "noise": e[2], "gain": e[3],
+                     "seconds": e[5], "model_after": e[7], "moved": e[8],
+                     "busy_before": imb_b, "busy_after": imb_a, "cost": cost,
+                     "until_next": until, "saved": saved,
+                     "busy_ms": 1e3 * per_step_busy})
+    return rows
+
+
+def rebalance_table(record: dict[str, Any], before: int = 50) -> str:
+    """:func:`rebalance_rows` as a Markdown table."""
+    head = ("| step | imbalance at the check (noise) | busy imbalance before | after | "
+            "particles sent (rank 0) | cost, ms (balancer's clock) | steps to the next | "
+            "saved, ms |\n|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for r in rebalance_rows(record, before):
+        lines.append(
+            f"| {r['step']} | {100 * r['checked']:.1f} % ({100 * r['noise']:.1f}) | "
+            f"{100 * r['busy_before']:.1f} % | {100 * r['busy_after']:.1f} % | "
+            f"{r['moved']} | {1e3 * r['cost']:.1f} ({1e3 * r['seconds']:.1f}) | "
+            f"{r['until_next']} | {1e3 * r['saved']:.1f} |")
+    return "\n".join(lines)
+
+
 def summarise(record: dict[str, Any], window: int = 50) -> str:
     """The record as text: one line per window (see :func:`windows`), then
     the balancer's checks and the cost model's imbalance."""
@@ -222,6 +307,8 @@ def summarise(record: dict[str, Any], window: int = 50) -> str:
                  + f"; the last rebalance took {r0['rebalance_seconds']:.3f} s")
     lines.append("balancer checks (step, imbalance, due): " + ", ".join(
         f"({c[0]}, {c[2]:.3f}, {'yes' if c[3] else 'no'})" for c in r0["checks"]))
+    if r0.get("rebalances"):
+        lines.append("rebalances:\n" + rebalance_table(record))
     lines.append("cost model (step, imbalance): " + ", ".join(
         f"({m[0]}, {m[2]:.3f})" for m in r0["model"]))
     lines.append("local particles per rank: " + "; ".join(
