@@ -131,7 +131,7 @@ def main() -> None:
         costs = solver._particle_costs()
         weights = lb.calibrate(costs, {n: float(c.sum()) for n, c in costs.items()}, comm)
         weights = {n: w * scale for n, w in weights.items()}
-        balancer._do_rebalance(weights)
+        balancer._do_rebalance(weights, time.perf_counter())
         total.append(CLOCK[0]() - t0)
         if profiler is not None:
             profiler.disable()

@@ -143,13 +143,13 @@ def trace(example: str, argv: list[str], model_every: int = 50,
     do_rebalance = balancer._do_rebalance
     rebalances: list[tuple] = []
 
-    def recorded_do_rebalance(weights: Any) -> None:
+    def recorded_do_rebalance(weights: Any, *args: Any) -> None:
         # (the check's measured imbalance, noise and reckoned gain: the
         # state it was taken in)
         before = (balancer.last_imbalance, balancer.last_noise, balancer.last_gain,
                   balancer.rebalance_seconds)
         t0 = time.perf_counter()
-        do_rebalance(weights)
+        do_rebalance(weights, *args)
         mine = time.perf_counter() - t0
         pm = solver.parallel_manager
         dec = getattr(pm, "decomposition", None)
@@ -263,8 +263,10 @@ def rebalance_rows(record: dict[str, Any], before: int = 50, settle: int = 1
         per_step_busy = float(mean_busy[lo_a:hi_a].mean()) if hi_a > lo_a else float("nan")
         until = nxt - s
         saved = (imb_b - imb_a) * per_step_busy * until
+        moved = sum(int(r["rebalances"][i][8]) for r in record["ranks"]
+                    if len(r.get("rebalances", [])) > i)
         rows.append({"step": steps[i], "checked": e[1], "noise": e[2], "gain": e[3],
-                     "seconds": e[5], "model_after": e[7], "moved": e[8],
+                     "seconds": e[5], "model_after": e[7], "moved": moved,
                      "busy_before": imb_b, "busy_after": imb_a, "cost": cost,
                      "until_next": until, "saved": saved,
                      "busy_ms": 1e3 * per_step_busy})
@@ -274,7 +276,7 @@ def rebalance_rows(record: dict[str, Any], before: int = 50, settle: int = 1
 def rebalance_table(record: dict[str, Any], before: int = 50) -> str:
     """:func:`rebalance_rows` as a Markdown table."""
     head = ("| step | imbalance at the check (noise) | busy imbalance before | after | "
-            "particles sent (rank 0) | cost, ms (balancer's clock) | steps to the next | "
+            "particles moved | cost, ms (balancer's clock) | steps to the next | "
             "saved, ms |\n|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rebalance_rows(record, before):

@@ -205,8 +205,11 @@ def _fed_balancer(comm, busy_of_step, steps, rebalance_seconds=1e-3, queue_of_st
     (none when not given) and took the largest busy seconds of all ranks in
     wall time; returns it and the steps at which it rebalanced."""
     waited, wall = [0.0], [0.0]
+    left = settings.pop("steps_left", None)
     lb = LoadBalancer(comm, threshold=0.1, interval=50, persistence=2,
                       queue_clock=lambda: waited[0], wall_clock=lambda: wall[0], **settings)
+    if left is not None:
+        lb.steps_left = lambda: left
     at: list[int] = []
     step = [0]
     lb.use_cost_model(lambda: {"a": np.ones(10)}, lambda weights: at.append(step[0]))
@@ -325,6 +328,79 @@ def test_noise_is_no_imbalance_to_correct():
     if at[:1] != [21]:
         problems.append(f"a 15 % imbalance, cheap to correct: rebalanced at {at}")
     assert_all_ranks(comm, problems, "noise")
+
+
+@pytest.mark.mpi(min_size=2)
+def test_a_slowdown_that_passes_before_a_rebalance_pays_is_waited_out():
+    """Rank 0's core slowed by a tenth from step 31 (its busy seconds 1.1
+    against 1.0), a rebalance costing 2.5 s: the excess lost per step is
+    the busiest rank's over the mean, 0.1 (P - 1) / P s. A slowdown that
+    ends at step 60 has cost less than a rebalance by then (1.45 s on 2
+    ranks, 1.93 on 3) and no particle moves (the old rule, the excess
+    projected over 200 steps, rebalanced at step 60 for it); one that lasts
+    is corrected at the first check at which the excess lost since step 31
+    has reached the rebalance's cost (step 90 on 2 ranks, 70 on 3)."""
+    comm = get_communicator()
+    problems = []
+    cost = 2.5
+    excess = 0.1 * (comm.size - 1) / comm.size
+
+    def spell(step, rank):
+        return 1.1 if rank == 0 and 31 <= step <= 60 else 1.0
+
+    def lasting(step, rank):
+        return 1.1 if rank == 0 and step >= 31 else 1.0
+
+    lb, at = _fed_balancer(comm, spell, 200, rebalance_seconds=cost)
+    if at:
+        problems.append(f"a slowdown over steps 31-60: rebalanced at {at}")
+    lb, at = _fed_balancer(comm, lasting, 200, rebalance_seconds=cost)
+    # (the checks come every 10 steps from step 50, the first to see it;
+    # its window counts from step 32: step 31 fell in the one before)
+    want = next(s for s in range(50, 200, 10) if excess * (s - 31) >= cost)
+    if at[:1] != [want]:
+        problems.append(f"a lasting slowdown: rebalanced at {at}, expected first at {want}")
+    assert_all_ranks(comm, problems, "a passing slowdown")
+
+
+@pytest.mark.mpi(min_size=2)
+def test_a_rebalance_the_steps_left_cannot_repay_is_not_made():
+    """Rank 0 busy 10 % longer from the start, a rebalance costing 0.8 s:
+    corrected at step 21 (two early checks in, 1.0-1.3 s lost by then)
+    when the run's end is unknown or 100 steps away; with 5 steps left (at
+    most 0.35 s to save) never. The solver hands its balancer the steps
+    left to ``max_steps``."""
+    comm = get_communicator()
+    problems = []
+
+    def rank0_slow(step, rank):
+        return 1.1 if rank == 0 else 1.0
+
+    for left, want in ((None, [21]), (100, [21]), (5, [])):
+        lb = None
+
+        def fed(**settings):
+            return _fed_balancer(comm, rank0_slow, 60, rebalance_seconds=0.8, **settings)
+
+        lb, at = fed(steps_left=left)
+        if at[:1] != want:
+            problems.append(f"{left} steps left: rebalanced at {at}, expected {want}")
+    sys.path.insert(0, EXAMPLES)
+    from dam_break import DamBreak2D
+
+    out = shared_tempdir(comm, "psph-mpi-test-")
+    app = DamBreak2D(fname="dam_break")
+    app.setup(["-q", "--no-plot", "-d", out, "--dx", "0.04", "--max-steps", "7",
+               "--disable-output"])
+    app.run()
+    steps_left = app.solver.load_balancer.steps_left
+    if steps_left is None or steps_left() != 0:
+        problems.append(f"after the last of 7 steps the balancer counts "
+                        f"{steps_left() if steps_left else None} steps left")
+    app.solver.set_max_steps(12)
+    if steps_left is None or steps_left() != 5:
+        problems.append("with 12 steps the balancer does not count 5 left")
+    assert_all_ranks(comm, problems, "steps left")
 
 
 @pytest.mark.mpi(min_size=2)

@@ -304,6 +304,8 @@ def test_solver_balances_by_model_then_by_rank_speed():
     if balancer is not pm.balancer or not balancer.by_cost:
         problems.append("the solver does not hand its times to the manager's balancer")
     balancer.configure(interval=1)  # check at each of the next steps
+    # (the run goes on: with no steps left no rebalance could repay itself)
+    solver.set_max_steps(100)
     for check in range(2):
         seconds = {name: (3.0 if comm.rank == 0 else 1.0) * float(costs[name].sum())
                    for name in costs}

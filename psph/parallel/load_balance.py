@@ -26,13 +26,24 @@ The policy, in the order it applies:
    rest it waited while another process time-shared it); a core slowed by
    the host still counts, its work takes longer. An imbalance over
    :attr:`LoadBalancer.fine_threshold` is corrected only when it is worth
-   it (:meth:`LoadBalancer.check_measured`): when the busiest rank's excess
-   it removes, the imbalance less twice its noise (the spread of the
-   steps' busy seconds over the window), over the next
-   :attr:`LoadBalancer.payback_checks` intervals exceeds what the last
-   rebalance took (the slowest rank's seconds). So a large imbalance is
-   corrected at once, a small one when it is steady and a rebalance is
-   cheap, and noise, however large, not at all. It must be found due in
+   it (:meth:`LoadBalancer.check_measured`). The busiest rank's excess a
+   rebalance would remove is taken as the imbalance less twice its noise
+   (the spread of the steps' busy seconds over the window). A rebalance is
+   due when the excess already lost since the imbalance appeared (summed
+   over the checks in a row that found it, with the same rank the busiest)
+   has reached what a rebalance costs (the slowest rank's seconds of the
+   last one, its cost model included), and when the excess per step over
+   the next :attr:`LoadBalancer.payback_checks` intervals, or the steps
+   left in the run when fewer, would repay it. The first is the rule of
+   the ski-rental problem (Karlin, Manasse, Rudolph & Sleator 1988,
+   "Competitive snoopy caching"): whatever the imbalance's life, the
+   seconds lost to it and to its correction are at most twice the least
+   possible. A core slowed by the host for a spell shorter than a
+   rebalance's payback (measured: 10-100 steps at dx = 0.01 on 2 ranks,
+   docs/performance.md) is then waited out, not chased twice (once when
+   it slows, once when it recovers); a large imbalance is corrected after
+   a few steps, a small steady one once it has cost a rebalance, and
+   noise, however large, not at all. It must also be found in
    :attr:`LoadBalancer.persistence` checks in a row with the same rank the
    busiest (a noisy spell on a shared machine picks one at random; a slow
    core stays slow). The weights are then the model's costs, scaled per
@@ -222,6 +233,13 @@ class LoadBalancer:
         none, or a callable returning seconds.
     wall_clock
         The clock of a window's wall seconds (for that share).
+
+    Attributes
+    ----------
+    steps_left
+        None, or a callable returning the steps left in the run (None when
+        not known), the same on every rank: a rebalance that the steps left
+        cannot repay is not made (the solver sets it).
     """
 
     def __init__(self, comm: Communicator, threshold: float = 0.1, *, interval: int = 50,
@@ -240,8 +258,11 @@ class LoadBalancer:
         self.last_mean = self.last_load = 0.0
         self.floor = 0.0
         self.n_rebalances = 0
-        #: seconds the last rebalance took on the slowest rank (0: none yet)
+        #: seconds the last rebalance took on the slowest rank, its cost model
+        #: and calibration included (0: none yet)
         self.rebalance_seconds = 0.0
+        #: the steps left in the run, when known (see the class docstring)
+        self.steps_left: Callable[[], int | None] | None = None
         self.configure(interval=interval, initial_tolerance=initial_tolerance,
                        persistence=persistence, deterministic=deterministic,
                        fine_threshold=fine_threshold, payback_checks=payback_checks,
@@ -262,9 +283,12 @@ class LoadBalancer:
         self.wall_clock = wall_clock
         self._queue_at = self._wall_at = 0.0
         #: the relative noise of the last measured check's imbalance, the
-        #: busy seconds this rank waited for a core in its window, and the
+        #: busy seconds this rank waited for a core in its window, the
         #: seconds a rebalance was reckoned to save over the payback intervals
+        #: (or the steps left), and the excess seconds lost to the imbalance
+        #: since it appeared (the checks in a row that found it)
         self.last_noise = self.last_queue_seconds = self.last_gain = 0.0
+        self.excess_paid = 0.0
         self._busiest = -1
         self._last_busiest = -1
         self._steps = 0
@@ -345,6 +369,7 @@ class LoadBalancer:
         self._rebalance = rebalance
         self._steps = 0
         self._imbalanced_checks = 0
+        self.excess_paid = 0.0
         self._checked_at = self._early_left = 0
         self._seconds = {}
         self._busy, self._busy_steps = 0.0, 0
@@ -428,20 +453,23 @@ class LoadBalancer:
         return self._cost_model()
 
     def _first_check(self) -> None:
+        start = time.perf_counter()
         costs = self._costs()
         weights = costs if self.deterministic else calibrate(costs, self._seconds, self.comm)
-        self._rebalance_if(weights, self.initial_tolerance)
+        self._rebalance_if(weights, self.initial_tolerance, start)
 
-    def _rebalance_if(self, weights: Weights, threshold: float) -> None:
+    def _rebalance_if(self, weights: Weights, threshold: float, start: float) -> None:
         load = float(sum(float(w.sum()) for w in weights.values()))
         if self.check(load, threshold):
-            self._do_rebalance(weights)
+            self._do_rebalance(weights, start)
 
-    def _do_rebalance(self, weights: Weights) -> None:
+    def _do_rebalance(self, weights: Weights, start: float) -> None:
+        """Rebalance by ``weights``; ``start``: the clock when their cost
+        model began (a rebalance's cost includes it)."""
         assert self._rebalance is not None
         self._imbalanced_checks = 0
+        self.excess_paid = 0.0
         self._rebalance_calls += 1
-        start = time.perf_counter()
         self._rebalance(weights)
         # (the slowest rank's: every rank then weighs the same cost)
         self.rebalance_seconds = float(self.comm.allreduce(time.perf_counter() - start,
@@ -449,7 +477,7 @@ class LoadBalancer:
 
     def check_measured(self, load: float, spread: float, window: int) -> bool:
         """Weigh a measured imbalance against what a rebalance costs
-        (collective: one allreduce).
+        (collective: one allreduce); True when a rebalance is due.
 
         ``load`` is this rank's busy seconds over the last ``window`` steps,
         ``spread`` the noise of that sum (its standard error, from the
@@ -457,13 +485,18 @@ class LoadBalancer:
         ``max(load) / mean(load) - 1`` and its noise ``max(spread) /
         mean(load)``. A rebalance would save the busiest rank's excess over
         the mean at every step; as a conservative estimate of the excess it
-        removes, the imbalance less twice its noise. Due when that, over the
-        next :attr:`payback_checks` intervals (``imbalance * mean`` busy
-        seconds per step), exceeds what the last rebalance took
-        (:attr:`rebalance_seconds`), and the imbalance passes
-        :attr:`fine_threshold` and the floor (see the module docstring).
-        With ``payback_checks=0`` no cost is weighed: an imbalance over the
-        threshold and beyond its noise is due, a smaller one never.
+        removes, the imbalance less twice its noise. The check finds an
+        imbalance when that is positive and the imbalance passes
+        :attr:`fine_threshold` and the floor (see the module docstring);
+        the checks in a row that find one with the same rank the busiest
+        add up the excess it cost (:attr:`excess_paid`, seconds). A
+        rebalance is due after :attr:`persistence` such checks when the
+        excess paid has reached what the last rebalance took
+        (:attr:`rebalance_seconds`) and the excess per step over the next
+        :attr:`payback_checks` intervals (or the :attr:`steps_left`, when
+        fewer) would repay it. With ``payback_checks=0`` no cost is
+        weighed: an imbalance over the threshold and beyond its noise is
+        due after ``persistence`` checks, a smaller one never.
         """
         size, rank = self.comm.size, self.comm.rank
         mine = np.zeros(2 * size)
@@ -474,29 +507,44 @@ class LoadBalancer:
         self.last_load, self.last_mean = float(load), mean
         if mean <= 0:
             value = noise = 0.0
-            self._busiest = size - 1
+            busiest = size - 1
         else:
             peak = float(loads.max())
             value, noise = peak / mean - 1.0, float(spreads.max()) / mean
             # (the highest of equals: every rank finds the same one)
-            self._busiest = int(np.flatnonzero(loads >= peak * (1.0 - 1e-12))[-1])
+            busiest = int(np.flatnonzero(loads >= peak * (1.0 - 1e-12))[-1])
+        self._busiest = busiest
         self.last_imbalance, self.last_noise = value, noise
         self.floor = min(self.floor, value)
         limit = min(self.threshold, self.fine_threshold)
-        due = value > limit and value > self.floor + 0.5 * limit
         removable = max(value - 2.0 * noise, 0.0)
-        per_step = mean / max(int(window), 1)
-        self.last_gain = self.payback_checks * self.interval * removable * per_step
-        if due:
-            if self.payback_checks == 0:
-                due = value > self.threshold and removable > 0
-            else:
-                due = self.last_gain > self.rebalance_seconds
+        found = value > limit and value > self.floor + 0.5 * limit and removable > 0
+        if self.payback_checks == 0:
+            found = found and value > self.threshold
+        # The checks in a row must find the same rank the busiest (noise on
+        # a shared machine picks one at random; a slow core stays slow).
+        if not found:
+            self._imbalanced_checks, self.excess_paid = 0, 0.0
+        elif busiest != self._last_busiest or self._imbalanced_checks == 0:
+            self._imbalanced_checks, self.excess_paid = 1, removable * mean
+        else:
+            self._imbalanced_checks += 1
+            self.excess_paid += removable * mean
+        self._last_busiest = busiest
+        horizon = self.payback_checks * self.interval
+        left = self.steps_left() if self.steps_left is not None else None
+        if left is not None:
+            horizon = min(horizon, max(int(left), 0))
+        self.last_gain = horizon * removable * mean / max(int(window), 1)
+        due = found and self._imbalanced_checks >= self.persistence
+        if due and self.payback_checks > 0:
+            cost = self.rebalance_seconds
+            due = self.excess_paid >= cost and self.last_gain > cost
         if rank == 0:
-            logger.debug("measured load imbalance %.4f, noise %.4f over %d steps: a "
-                         "rebalance would save %.3g s against %.3g s%s", value, noise,
-                         window, self.last_gain, self.rebalance_seconds,
-                         ": due" if due else "")
+            logger.debug("measured load imbalance %.4f, noise %.4f over %d steps: lost "
+                         "%.3g s so far, a rebalance would save %.3g s against %.3g s%s",
+                         value, noise, window, self.excess_paid, self.last_gain,
+                         self.rebalance_seconds, ": due" if due else "")
         return due
 
     def _window_spread(self) -> float:
@@ -517,7 +565,7 @@ class LoadBalancer:
             logger.debug("load check: %s over the last %d steps", "busy seconds"
                          if self._busy_steps else "seconds in compiled passes", window)
         if self.deterministic:
-            self._rebalance_if(self._costs(), self.threshold)
+            self._rebalance_if(self._costs(), self.threshold, time.perf_counter())
             return
         # Every rank hands busy seconds over, or none does (the solver's choice).
         if self._busy_steps:
@@ -534,16 +582,9 @@ class LoadBalancer:
             spread = self._window_spread()
         else:
             mine, spread = sum(self._seconds.values()), 0.0
-        due = self.check_measured(mine, spread, window)
-        # The checks in a row must find the same rank the busiest (noise on
-        # a shared machine picks one at random; a slow core stays slow).
-        busiest = self._busiest
-        if busiest != self._last_busiest:
-            self._imbalanced_checks = 0
-        self._last_busiest = busiest
-        self._imbalanced_checks = self._imbalanced_checks + 1 if due else 0
-        if self._imbalanced_checks < self.persistence:
+        if not self.check_measured(mine, spread, window):
             return
+        start = time.perf_counter()
         weights = calibrate(self._costs(), self._seconds, self.comm)
         predicted = sum(float(w.sum()) for w in weights.values())
         if predicted > 0 and mine > 0:
@@ -552,4 +593,4 @@ class LoadBalancer:
             # gets fewer particles).
             speed = min(max(mine / predicted, 0.5), 2.0)
             weights = {n: w * speed for n, w in weights.items()}
-        self._do_rebalance(weights)
+        self._do_rebalance(weights, start)

@@ -476,6 +476,7 @@ class Solver:
             pm.balancer.configure(interval=self.balance_interval,
                                   deterministic=self.deterministic)
             pm.use_cost_model(self._particle_costs)
+            pm.balancer.steps_left = self.steps_left
             self.load_balancer = pm.balancer
         for name, props in ae.unused_properties().items():
             if self.rank == 0:
@@ -769,6 +770,18 @@ class Solver:
         if self.t + dt > self.tf:
             dt = self.tf - self.t
         return dt
+
+    def steps_left(self) -> int | None:
+        """The steps left in the run: to ``max_steps``, or to ``tf`` at the
+        last step's size (before a cut to an output time) when fewer; an
+        estimate when the step adapts, the same on every rank (the step size
+        is reduced over them). None when neither bounds the run."""
+        left = None if self.max_steps is None else max(self.max_steps - self.iteration, 0)
+        dt = self._dt_undamped if self._dt_undamped > 0 else self.dt
+        if math.isfinite(self.tf) and dt > 0:
+            by_time = max(math.ceil((self.tf - self.t) / dt - 1e-9), 0)
+            left = by_time if left is None else min(left, by_time)
+        return left
 
     def _done(self) -> bool:
         if self.max_steps is not None and self.iteration >= self.max_steps:
