@@ -297,3 +297,52 @@ def test_a_lattice_column_is_not_narrowed_to_max_iter(nparts):
     column = ny
     share = nx * ny / nparts
     assert np.all(np.abs(dec.part_weights - share) <= column / 2 + 1e-9), dec.part_weights
+
+
+def test_one_brackets_bins_are_the_general_bins():
+    """A node binned alone (the root; every cut on 2 ranks) is binned with
+    its bracket as scalars (:func:`_bin_index_of_one`): the same bins as the
+    per-value brackets, values on the edges, below and above included, so
+    the same cuts."""
+    from psph.parallel import decomposition
+    rng = np.random.default_rng(8)
+    for _ in range(100):
+        a, width, n = rng.normal(), 10 ** rng.uniform(-9, 1), 3000
+        x = a + width * rng.uniform(-5.0, 70.0, n)
+        x[:300] = a + width * rng.integers(-2, 67, 300)  # on the edges
+        x[300:310] = np.nextafter(x[300:310], -np.inf)
+        general = decomposition._bin_index(x, np.full(n, a), np.full(n, width), 64)
+        one = decomposition._bin_index_of_one(x, a, width, 64)
+        assert one.dtype == general.dtype and np.array_equal(one, general)
+
+
+def test_a_bisection_binning_one_node_cuts_where_the_general_binning_does(monkeypatch):
+    """The histograms of one node (scalars, the root's column read as it
+    lies) give the cuts, owners and part weights of the general binning."""
+    from psph.parallel import decomposition
+    rng = np.random.default_rng(9)
+    nx, ny = 120, 80
+    x, y = np.meshgrid(np.arange(nx) * 0.01, np.arange(ny) * 0.01, indexing="ij")
+    pos = np.c_[x.ravel(), y.ravel()] + rng.normal(0, 1e-4, (nx * ny, 2))
+    w = rng.uniform(0.5, 1.5, nx * ny)
+    fast = [recursive_coordinate_bisection(SerialCommunicator(), pos, 2, weights=w,
+                                           nparts=p) for p in (2, 3)]
+    calls = []
+    histogram = decomposition._histogram
+
+    def general(pos, w, sel, nid, axis, a, width, bins, m):
+        calls.append(m)
+        # (two nodes' worth of brackets: the general path, the second node empty)
+        hist, kinds = histogram(pos, w, sel, nid, np.r_[axis, axis], np.r_[a, a],
+                                np.r_[width, width], bins, m + 1) if m == 1 else \
+            histogram(pos, w, sel, nid, axis, a, width, bins, m)
+        return (hist[:1], kinds) if m == 1 else (hist, kinds)
+
+    monkeypatch.setattr(decomposition, "_histogram", general)
+    for p, f in zip((2, 3), fast):
+        slow = recursive_coordinate_bisection(SerialCommunicator(), pos, 2, weights=w,
+                                              nparts=p)
+        assert np.array_equal(f.axis, slow.axis) and np.array_equal(f.cut, slow.cut)
+        assert np.array_equal(f.part_weights, slow.part_weights)
+        assert np.array_equal(f.owner_of(pos), slow.owner_of(pos))
+    assert 1 in calls

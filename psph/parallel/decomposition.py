@@ -464,6 +464,27 @@ def _histogram(pos: np.ndarray, w: np.ndarray, sel: np.ndarray, nid: np.ndarray,
     particle (-1 below, ``bins`` above; one byte each for 126 bins or fewer)."""
     hist = np.zeros(m * (bins + 2))
     kinds = np.empty(sel.size, dtype=np.int8 if bins < 127 else np.int32)
+    if m == 1:
+        # One node (the root; every cut on 2 ranks): its axis, bracket and
+        # width are scalars, no per-particle copies of them; every particle
+        # of the root is binned, so its column is read as it lies. The same
+        # arithmetic, so the same bins.
+        ax, a0, w0 = int(axis[0]), a[:1], width[:1]
+        whole = sel.size == pos.shape[0] and sel.size > 0 and sel[0] == 0 and \
+            sel[-1] == sel.size - 1
+        for lo in range(0, sel.size, HISTOGRAM_CHUNK):
+            s = sel[lo:lo + HISTOGRAM_CHUNK]
+            x = pos[lo:lo + HISTOGRAM_CHUNK, ax] if whole else pos[s, ax]
+            k = _bin_index_of_one(x, float(a0[0]), float(w0[0]), bins) if w0[0] > 0 \
+                else _bin_index(x, a0, w0, bins)
+            kinds[lo:lo + HISTOGRAM_CHUNK] = k
+            piece = np.bincount(k + 1, weights=w[lo:lo + HISTOGRAM_CHUNK] if whole else w[s],
+                                minlength=bins + 2)
+            if lo == 0:
+                hist = piece.astype(np.float64)
+            else:
+                hist += piece
+        return hist.reshape(1, bins + 2), kinds
     for lo in range(0, sel.size, HISTOGRAM_CHUNK):
         s, q = sel[lo:lo + HISTOGRAM_CHUNK], nid[lo:lo + HISTOGRAM_CHUNK]
         k = _bin_index(_coordinates(pos, s, axis[q]), a[q], width[q], bins)
@@ -487,6 +508,21 @@ def _in_chosen_bin(sel: np.ndarray, nid: np.ndarray, kinds: np.ndarray,
         keep.append(lo + np.flatnonzero(kinds[lo:lo + HISTOGRAM_CHUNK] == chosen[q]))
     idx = np.concatenate(keep) if keep else np.zeros(0, dtype=np.int64)
     return sel[idx], nid[idx]
+
+
+def _bin_index_of_one(x: np.ndarray, a: float, width: float, bins: int) -> np.ndarray:
+    """:func:`_bin_index` for one bracket of positive ``width``: the same
+    bins by the same arithmetic, without the per-value brackets and the
+    tests of a zero width."""
+    k = np.floor((x - a) / width).astype(np.int64)
+    np.clip(k, -1, bins, out=k)
+    for _ in range(2):  # round-off moves a value by at most one bin
+        # (a value moved down is below its old bin's lower edge, which is
+        # its new bin's upper one: the second test leaves it, as in
+        # _bin_index, whose upper edge is the old bin's)
+        k -= (k >= 0) & (x < a + k * width)
+        k += (k < bins) & (x >= a + (k + 1) * width)
+    return k
 
 
 def _bin_index(x: np.ndarray, a: np.ndarray, width: np.ndarray, bins: int) -> np.ndarray:
