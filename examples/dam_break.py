@@ -102,7 +102,7 @@ def compare_with_experiment(ts: np.ndarray, fronts: np.ndarray
     the experiment's earlier times are left out, not compared with the
     first file's front.)"""
     t_exp, z_exp = load_experiment()
-    lines = ["   T      Z_exp    Z_psph   deviation"]
+    lines = []
     devs = []
     for T, Z in zip(t_exp, z_exp):
         if T > ts[-1] + 1e-9 or T < ts[0] - 1e-9:
@@ -111,9 +111,23 @@ def compare_with_experiment(ts: np.ndarray, fronts: np.ndarray
         devs.append(z - Z)
         lines.append(f"{T:6.3f}  {Z:7.3f}  {z:7.3f}  {z - Z:+8.3f}")
     rms = float(np.sqrt(np.mean(np.square(devs)))) if devs else float("nan")
-    lines.append(f"surge front RMS deviation from Koshizuka & Oka: {rms:.3f} "
-                 f"({len(devs)} experimental times)")
+    if devs:
+        lines.insert(0, "   T      Z_exp    Z_psph   deviation")
+        lines.append(f"surge front RMS deviation from Koshizuka & Oka: {rms:.3f} "
+                     f"({len(devs)} experimental times)")
+    else:
+        lines.append(f"surge front: {no_experimental_time(ts)}")
     return lines, devs, rms
+
+
+def no_experimental_time(ts: np.ndarray) -> str:
+    """Why there is no deviation from the experiment to report: the outputs
+    (times ``ts``) hold none of its times."""
+    t_exp, _ = load_experiment()
+    return (f"no deviation from Koshizuka & Oka: none of their times (T = {t_exp[0]:g} to "
+            f"{t_exp[-1]:g}) lies within the outputs' T = {ts[0]:.3g} to {ts[-1]:.3g} (a run "
+            "restarted into a new directory has only its own outputs; restart in the first "
+            "part's directory to compare the whole run)")
 
 
 def plot_front(path: str, ts: np.ndarray, fronts: np.ndarray, label: str,
@@ -543,18 +557,24 @@ class DamBreak2D(Scene):
             "delta": self.options.delta, "particles": total_particles(files[0]),
             "t": float(s.t) if s is not None else series["t"],
             "steps": int(s.iteration) if s is not None else series["iteration"],
-            "front_rms": rms,
+            "front_rms": rms, "front_compared": len(devs),
             "front_max_dev": float(np.max(np.abs(devs))) if devs else float("nan"),
             "outside_tank": int(outside), "wall_time": info.get("wall_time"),
             "nprocs": info.get("nprocs", 1),
         }
+        # after a restart: this part's steps (and the run's), and the files of
+        # the part (a new directory holds no earlier ones)
+        of_run = info if s is None else None
+        summary["steps_part"] = self.part_steps(summary["steps"], of_run)
+        front = (f"front RMS from K&O {rms:.3f} (max {summary['front_max_dev']:.3f})" if devs
+                 else "front RMS from K&O: none (no experimental time within the outputs, "
+                 f"T = {ts[0]:.3g} to {ts[-1]:.3g})")
         line = (f"dam_break dx={summary['dx']:.4g} particles={summary['particles']} "
                 f"{summary['kernel']} hdx={summary['hdx']:g} alpha={summary['alpha']:g} "
                 f"delta={summary['delta']:g} wall={summary['wall']} t={summary['t']:.4g}: "
-                f"front RMS from K&O "
-                f"{rms:.3f} (max {summary['front_max_dev']:.3f}), outside tank {outside}, "
+                f"{front}, outside tank {outside}, "
                 f"wall={summary['wall_time'] or 0:.1f}s{self.wall_note(info=info, spec='.1f')} "
-                f"steps={summary['steps']} "
+                f"{self.steps_note(summary['steps'], of_run)} "
                 f"ranks={summary['nprocs']}")
         self.report(summary, line)
         if not self.options.no_plot:

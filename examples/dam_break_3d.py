@@ -902,6 +902,7 @@ class DamBreak3D(Scene):
                 "slip": self.options.slip, "sensor_diameter": self.options.sensor_diameter,
                 "delta": self.options.delta,
                 "particles": self.n_particles, "t": t_end, "steps": steps,
+                "steps_part": self.part_steps(steps),
                 "goals": goals, "sensors": sensors, "outside_tank": self.outside,
                 "over_wall": self.over_wall, "left_domain": self.left_domain,
                 "front_arrival": self.front_arrivals(),
@@ -1054,8 +1055,8 @@ class DamBreak3D(Scene):
                 f"H2 RMS {figure(g['H2_rms'], '.4f', unit=' m')}, "
                 f"H3 RMS {figure(g['H3_rms'], '.4f', unit=' m')}, outside {info['outside_tank']}, "
                 f"over {info['over_wall']}, left {info['left_domain']}, "
-                f"wall={info['wall_time']:.1f}s{self.wall_note(spec='.1f')} steps={info['steps']} "
-                f"ranks={info['nprocs']}")
+                f"wall={info['wall_time']:.1f}s{self.wall_note(spec='.1f')} "
+                f"{self.steps_note(info['steps'])} ranks={info['nprocs']}")
         self.report(info, line)
         if not self.options.no_plot and writes:
             self._plot(series)

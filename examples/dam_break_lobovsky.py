@@ -412,6 +412,7 @@ class DamBreakLobovsky(Scene):
                 "alpha": self.options.alpha, "delta": self.options.delta,
                 "particles": sum(counts), "fluid": counts[0], "t": float(s.t),
                 "T": float(s.t) * time_scale(), "steps": int(s.iteration),
+            "steps_part": self.part_steps(int(s.iteration)),
                 "sensors": sensors, "front_max_dev": dev, "front_max_dev_T": dev_T,
                 "lead_particle_max_dev": lead, "lead_particle_max_dev_T": lead_T,
                 "front_last": float(hist[-1, 2]) if hist.size else math.nan,
@@ -492,7 +493,7 @@ class DamBreakLobovsky(Scene):
                 f"{figure(info['front_max_dev'], '+.3f')} H, "
                 f"outside {info['outside_tank']}, "
                 f"wall={info['wall_time']:.1f}s{self.wall_note(spec='.1f')} "
-                f"steps={info['steps']} ranks={info['nprocs']}")
+                f"{self.steps_note(info['steps'])} ranks={info['nprocs']}")
         self.report(info, line)
         if not self.options.no_plot:
             self._plot()

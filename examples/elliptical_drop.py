@@ -279,6 +279,7 @@ class EllipticalDrop(Scene):
             "hdx": o.hdx, "kernel": type(s.kernel).__name__, "integrator": o.integrator,
             "c0": self.c0, "alpha": o.alpha, "eps": o.eps, "delta": o.delta,
             "init_pressure": not o.no_init_pressure, "t": t, "steps": int(s.iteration),
+            "steps_part": self.part_steps(int(s.iteration)),
             "b_exact": b_exact, "b_tip": b_tip, "b_moment": b_mom,
             "err_tip_pct": 100.0 * (b_tip - b_exact) / b_exact,
             "err_moment_pct": 100.0 * (b_mom - b_exact) / b_exact,
@@ -310,7 +311,7 @@ class EllipticalDrop(Scene):
                 f"b_moment={info['b_moment']:.5f} ({info['err_moment_pct']:+.3f}%) "
                 f"p_rms_err={info['p_rms_err_pct']:.1f}% of p_c "
                 f"wall={info['wall_time']:.2f}s{self.wall_note()} total={info['total_time']:.2f}s "
-                f"steps={info['steps']}")
+                f"{self.steps_note(info['steps'])}")
         self.report(info, line)
         hist = np.array(self.history)
         b_exact = 1.0 / exact_solution(hist[:, 0])[0]

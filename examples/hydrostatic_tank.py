@@ -441,6 +441,7 @@ class HydrostaticTank(Scene):
             "kernel": type(s.kernel).__name__,
             "particles": sum(counts.values()), "fluid": counts["fluid"],
             "boundary": counts["boundary"], "t": float(s.t), "steps": int(s.iteration),
+            "steps_part": self.part_steps(int(s.iteration)),
             "t2": {k: v for k, v in self.checks.get("t2", {}).items() if k != "profile"},
             "final": {k: v for k, v in final.items() if k != "profile"},
             "max_outside": int(self.history.maximum(5)) if self.history else 0,
@@ -478,7 +479,7 @@ class HydrostaticTank(Scene):
                 f"(of rho0 g H) vmax={f['vmax_rel']:.2e} sqrt(gH) "
                 f"level={f['level']:.4f} ({f['level_err_pct']:+.2f}%) "
                 f"outside={info['max_outside']} wall={info['wall_time']:.2f}s{self.wall_note()} "
-                f"total={info['total_time']:.2f}s steps={info['steps']}")
+                f"total={info['total_time']:.2f}s {self.steps_note(info['steps'])}")
         self.report(info, line)
         hist = np.array(self.history)
         np.savez(self.product_path("history.npz"), t=hist[:, 0],

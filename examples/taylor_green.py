@@ -368,6 +368,7 @@ class TaylorGreen(Scene):
             "pavg": o.pavg if o.scheme == "edac" else None, "visc_eps": o.visc_eps,
             "kernel": type(s.kernel).__name__, "dt": s.dt_user,
             "t": s.t, "steps": int(s.iteration),
+            "steps_part": self.part_steps(int(s.iteration)),
             "l1": l1, "l1_vec_max": l1_vec, "linf_vmax": linf,
             "decay_rate": rate, "decay_rate_exact": self.decay_rate,
             "decay_rate_error_pct": 100.0 * (rate - self.decay_rate) / self.decay_rate,
@@ -396,7 +397,7 @@ class TaylorGreen(Scene):
                 f"{info['decay_rate_error_pct']:+.3f}%) "
                 f"run={info['wall_time']:.2f}s{self.wall_note()} "
                 f"total={info['total_time']:.2f}s cpu={info['cpu_time']:.2f}s "
-                f"particles={info['particles']} steps={info['steps']}")
+                f"particles={info['particles']} {self.steps_note(info['steps'])}")
         self.report(info, line)
         hist = np.array(self.history)
         np.savez(self.product_path("decay.npz"), t=hist[:, 0], vmax=hist[:, 1],

@@ -157,3 +157,30 @@ def test_the_front_is_compared_only_where_the_files_reach():
     _, devs, _ = db.compare_with_experiment(np.array([0.0, t_exp[-1]]),
                                             np.array([1.0, 2.0]))
     assert len(devs) == len(t_exp)
+
+
+def test_a_restarted_part_says_its_steps_and_the_runs_and_why_no_front_rms(tmp_path):
+    """A 40-step part restarted from iteration 40 into a new directory said
+    steps=80 and front RMS nan: its outputs hold no experimental time."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    proc = run_example(first, "--max-steps", "40", "--dx", "0.05", "--no-plot")
+    assert proc.returncode == 0, proc.stderr
+    assert "steps=40 ranks=1" in proc.stdout  # no restart: no note
+    restart = io.get_files(str(first), "dam_break")[-1]
+    proc = run_example(second, "--max-steps", "80", "--dx", "0.05", "--no-plot",
+                       "--restart", restart, "--json", str(tmp_path / "part.json"))
+    assert proc.returncode == 0, proc.stderr
+    summary_line = [ln for ln in proc.stdout.splitlines() if ln.startswith("dam_break dx=")]
+    (line,) = summary_line
+    assert " steps=40 (the restarted part; 80 in all) " in line, line
+    assert "nan" not in proc.stdout, proc.stdout
+    assert "front RMS from K&O: none (no experimental time within the outputs, T = " in line
+    assert "surge front: no deviation from Koshizuka & Oka: none of their times" in proc.stdout
+    summary = json.load(open(tmp_path / "part.json"))
+    assert summary["steps"] == 80 and summary["steps_part"] == 40
+    assert summary["front_rms"] is None and summary["front_compared"] == 0
+    # --post-process of the part's directory: the same line, from its info file
+    proc = run_script("dam_break", tmp_path / "elsewhere", "--post-process", str(second),
+                      "--no-plot")
+    assert proc.returncode == 0, proc.stderr
+    assert line in proc.stdout.splitlines(), proc.stdout

@@ -210,3 +210,22 @@ def test_every_example_creates_only_its_share_and_the_shares_make_the_scene(name
         # lattices cut before a mask (the drop's disc) leave the shares uneven,
         # but no rank holds nearly the whole scene
         assert max(sizes) < (0.75 if size == 2 else 0.5) * total, (name, size, sizes, total)
+
+
+def test_the_steps_of_a_restarted_part_and_of_the_run():
+    class Plain:  # stands in for a Scene's state: only restart_record matters
+        pass
+
+    run = Plain()
+    assert Scene.steps_note(run, 80) == "steps=80"
+    assert Scene.part_steps(run, 80) == 80
+    run.restart_record = {"file": "a_40.hdf5", "t": 0.1, "iteration": 40}
+    assert Scene.steps_note(run, 80) == "steps=40 (the restarted part; 80 in all)"
+    assert Scene.part_steps(run, 80) == 40
+    # --post-process: from the run's info file, whatever this process did
+    info = {"iterations": 80, "restart": {"iteration": 30}}
+    assert Scene.steps_note(Plain(), 80, info=info) == "steps=50 (the restarted part; 80 in all)"
+    assert Scene.part_steps(Plain(), 80, info=info) == 50
+    assert Scene.steps_note(run, 80, info={"iterations": 80}) == "steps=80"
+    assert Scene.steps_note(Plain(), 80, info={"restart": {"file": "x"}}) == \
+        "steps=80 (in all, with the run before the restart)"

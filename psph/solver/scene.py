@@ -60,6 +60,16 @@ def figure(value: Any, spec: str, scale: float = 1.0, unit: str = "") -> str:
     return format(float(value) * scale, spec) + unit
 
 
+def _restart_iteration(scene: Any, info: dict | None) -> int | None:
+    """The iteration a run restarted from (None: it did not restart, or the
+    record has none): from the run's info file ``info`` when given, else
+    from ``scene`` (this process's run)."""
+    record = info.get("restart") if info is not None else \
+        getattr(scene, "restart_record", None)
+    start = record.get("iteration") if isinstance(record, dict) else None
+    return start if isinstance(start, int) else None
+
+
 class Scene(Application):
     """An application with a history, a timed run, a summary and a figure.
 
@@ -136,6 +146,27 @@ class Scene(Application):
         if not isinstance(total, (int, float)) or not math.isfinite(total):
             return " (the restarted part)"
         return f" (the restarted part; {format(total, spec)}s in all)"
+
+    def part_steps(self, steps: int, info: dict | None = None) -> int:
+        """The steps of this part of a run whose last iteration is
+        ``steps``: ``steps`` less the iteration restarted from (all of them
+        for a run that did not restart); ``info`` as in :meth:`wall_note`."""
+        start = _restart_iteration(self, info)
+        return int(steps) - (start or 0)
+
+    def steps_note(self, steps: int, info: dict | None = None) -> str:
+        """``steps=N`` for a summary line: a run restarted from iteration 40
+        that ended at 80 says ``steps=40 (the restarted part; 80 in all)``
+        (it said ``steps=80`` for a 40-step part), as :meth:`wall_note`
+        does for the wall time; ``info`` as there."""
+        restarted = bool((info or {}).get("restart")) if info is not None else \
+            bool(getattr(self, "restart_record", None))
+        if not restarted:
+            return f"steps={steps}"
+        start = _restart_iteration(self, info)
+        if start is None:
+            return f"steps={steps} (in all, with the run before the restart)"
+        return f"steps={int(steps) - start} (the restarted part; {steps} in all)"
 
     def report(self, info: dict, line: str) -> None:
         """Print the summary ``line``, and write ``info`` as JSON when ``--json``
