@@ -115,3 +115,46 @@ def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path):
         for name, a, b in zip(("au", "u", "p"), g, w):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(),
                                        err_msg=f"{name} after step {step + 1}")
+
+
+@pytest.mark.mpi
+def test_an_interpolator_over_one_ranks_part_of_a_run_warns(tmp_path_factory):
+    """On several ranks each rank's arrays hold its own particles and the
+    halo copies of the run's kernel: an Interpolator there (a tool after each
+    step) gives values that differ from a serial run's near the ranks'
+    boundaries (this scene, five points near a face, |u| <= 0.54: u off by up
+    to 0.06 on 2 ranks, 0.85 on 3). It says so, once, instead of silently."""
+    from periodic_app import PeriodicShear
+
+    from psph.parallel.communicator import get_communicator
+    from psph.solver.tools import Tool
+    from psph.tools.interpolator import RankPartInterpolationWarning
+
+    comm = get_communicator()
+    points = dict(x=np.full(5, 0.01), y=np.linspace(0.1, 0.9, 5))
+    got = []
+
+    class Sample(Tool):
+        def __init__(self, app):
+            self.app = app
+            self.interp = None
+
+        def post_step(self, solver):
+            fluid = self.app.particles[0]
+            if self.interp is None:
+                self.interp = Interpolator([fluid], **points)
+            else:
+                self.interp.update()
+            got.append(self.interp.interpolate("u"))
+
+    class Sampled(PeriodicShear):
+        def create_tools(self):
+            return [Sample(self)]
+
+    out = comm.bcast(str(tmp_path_factory.mktemp("interp")) if comm.rank == 0 else None)
+    with pytest.warns(RankPartInterpolationWarning, match="'fluid' is this rank's part of a "
+                      "run on several MPI ranks") as caught:
+        Sampled(fname="sampled").run(["--nx", "12", "--max-steps", "2", "--disable-output",
+                                      "-q", "--no-progress", "-d", out])
+    assert len([w for w in caught if w.category is RankPartInterpolationWarning]) == 1
+    assert len(got) == 2

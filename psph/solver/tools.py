@@ -298,6 +298,10 @@ class SimpleRemesher(Tool):
             self._interp = Interpolator(self.solver.particles, x=self._points[0],
                                         y=self._points[1], z=self._points[2],
                                         kernel=self.kernel, equations=self.equations)
+            if self.kernel is self.solver.kernel:
+                # the points are this rank's own particles' and the kernel the
+                # run's, whose reach the halo copies are built for: no warning
+                self._interp._warned_part = True
         else:
             self._interp.update()
         values = {p: np.atleast_1d(self._interp.interpolate(p))[k] for p in self.props}

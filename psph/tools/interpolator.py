@@ -30,21 +30,27 @@ largest ``h`` of the source arrays; the default kernel is PySPH's
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Sequence
 
 import numpy as np
 
 from ..base.kernels import Gaussian
-from ..base.particle_array import ParticleArray
+from ..base.particle_array import ParticleArray, Remote
 from ..base.utils import get_particle_array
 from ..sph.basic_equations import SummationDensity
 from ..sph.equation import Equation, Group
 from .sph_evaluator import SPHEvaluator
 
-__all__ = ["Interpolator", "InterpolateFunction", "InterpolateSPH",
+__all__ = ["Interpolator", "RankPartInterpolationWarning", "InterpolateFunction", "InterpolateSPH",
            "SPLASHInterpolateProperty", "SPLASHInterpolatePropertyNormalized",
            "SPHFirstOrderApproximationPreStep", "SPHFirstOrderApproximation",
            "get_bounding_box", "get_nx_ny_nz"]
+
+
+class RankPartInterpolationWarning(UserWarning):
+    """An :class:`Interpolator` over one rank's part of a parallel run's
+    arrays: its values near other ranks' particles are not a serial run's."""
 
 
 class InterpolateFunction(Equation):
@@ -290,6 +296,7 @@ class Interpolator:
                              "method='order1'")
         if not 0 <= comp <= 3:
             raise ValueError("Interpolator.interpolate: comp must be 0, 1, 2 or 3")
+        self._warn_if_one_ranks_part()
         for pa in self.particle_arrays:
             n = pa.get_number_of_particles()
             temp = pa.get_carray("temp_prop")
@@ -321,6 +328,31 @@ class Interpolator:
             self.evaluator.update_particle_arrays(arrays)
 
     # -- internals -----------------------------------------------------------------------
+    def _warn_if_one_ranks_part(self) -> None:
+        """Warn (once per interpolator) when a source array is one rank's
+        part of a run on several ranks: its particles and their halo copies
+        (tagged ``Remote``) reach one interaction radius of the run's kernel
+        beyond the rank's own region, and the interpolator's kernel (the
+        Gaussian: 3 h) further, so values near another rank's particles are
+        not a serial run's (a periodic shear wave, |u| <= 0.54, five points
+        near a face: u off by up to 0.06 on 2 ranks, 0.85 on 3, where a
+        rank has no particle near a point)."""
+        if getattr(self, "_warned_part", False):
+            return
+        for pa in self.particle_arrays:
+            tag = pa.properties.get("tag")
+            if tag is not None and np.any(tag[pa.num_real_particles:
+                                              pa.get_number_of_particles()] == Remote):
+                self._warned_part = True
+                warnings.warn(
+                    f"Interpolator: the array {pa.name!r} is this rank's part of a run on "
+                    "several MPI ranks (its own particles and the halo copies the run's "
+                    "kernel needs): values at points near another rank's particles differ "
+                    "from a serial run's, and points far from this rank's get none. "
+                    "Interpolate from the run's output files (psph.solver.utils.load) for "
+                    "the whole flow", RankPartInterpolationWarning, stacklevel=3)
+                return
+
     def _equations(self) -> list[Any]:
         if self.equations is not None:
             return list(self.equations)
