@@ -130,17 +130,10 @@ def worker(dx: float, cycles: int, block: int, out: str, extra: list[str],
     if parallel.comm.size != 2 or serial.comm.size != 1:
         raise SystemExit("bench_parallel_interleaved: the runs did not get 2 and 1 ranks")
 
-    from psph.base import reduce_array
-    # The reductions' combining function is one per process, the last
-    # set-up's: the 2-rank run's allreduce. The serial copy's blocks run
-    # with none (as its own set-up had it), the 2-rank run's with it.
-    reducers = {id(serial): None, id(half): None, id(parallel): reduce_array._parallel_reducer}
-
     def advance(app, clock: StepClock) -> list[float]:
         times = clock.start_block()
         solver = app.solver
         solver.set_max_steps(solver.iteration + block)
-        reduce_array.set_parallel_reducer(reducers[id(app)])
         solver.solve(show_progress=False)
         # later blocks go on from the state reached: no second initial
         # evaluation, nothing written

@@ -369,3 +369,25 @@ def test_the_cost_model_counts_with_the_steps_own_binning(tmp_path):
     assert costs["fluid"].shape == (fluid.num_real_particles,)
     solver._particle_costs()
     assert calls == [1]
+
+
+def test_a_run_reduces_over_its_own_ranks_whatever_another_run_installed(tmp_path):
+    # A serial copy beside a 2-rank run in one process (the last set-up
+    # installs its allreduce process-wide): the serial run's steps must
+    # combine over itself only, and leave the other's in place after.
+    from psph.base import reduce_array
+    seen = []
+    solver, _ = make_solver(tmp_path, max_steps=3)
+    solver.add_post_step_callback(
+        lambda s: seen.append(reduce_array.parallel_reduce_array(1.0, "sum")))
+
+    def other_runs_reducer(value, op):
+        raise AssertionError("a serial run combined over another run's ranks")
+
+    reduce_array.set_parallel_reducer(other_runs_reducer)
+    try:
+        solver.solve()
+        assert seen == [1.0, 1.0, 1.0]
+        assert reduce_array._parallel_reducer is other_runs_reducer
+    finally:
+        reduce_array.set_parallel_reducer(None)

@@ -9,7 +9,8 @@ its argument (the serial case).
 
 from __future__ import annotations
 
-from typing import Any, Callable
+import contextlib
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -70,3 +71,21 @@ def set_parallel_reducer(reducer: Callable[[Any, str], Any] | None) -> None:
     """
     global _parallel_reducer
     _parallel_reducer = reducer
+
+
+@contextlib.contextmanager
+def reducing_with(reducer: Callable[[Any, str], Any] | None) -> Iterator[None]:
+    """Combine with ``reducer`` (None: this process's values only) inside
+    the block, and with the function installed before it afterwards.
+
+    The combining function is one per process; a solver steps with its own
+    run's, so that two runs on different communicators in one process (a
+    serial copy beside a 2-rank run) each reduce over their own ranks.
+    """
+    global _parallel_reducer
+    previous = _parallel_reducer
+    _parallel_reducer = reducer
+    try:
+        yield
+    finally:
+        _parallel_reducer = previous

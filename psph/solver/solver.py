@@ -40,6 +40,7 @@ from ..base.kernels import CubicSpline
 from ..base.nnps import LinkedListNNPS
 from ..base.particle_array import ParticleArray
 from ..base.protocols import HaloRefresher, Kernel, NeighbourSearch
+from ..base.reduce_array import reducing_with
 from ..parallel.communicator import Communicator, SerialCommunicator
 from ..parallel.load_balance import LoadBalancer
 from . import io
@@ -798,6 +799,14 @@ class Solver:
         """Run from the current time to ``tf`` (or ``max_steps``)."""
         if self.integrator is None or self.integrator.acceleration_eval is None:
             raise RuntimeError("Solver.solve: call setup() first")
+        # Reductions (parallel_reduce_array in equations and the integrator)
+        # span this run's ranks, whatever another run in the process installed.
+        comm = self.comm
+        reducer = None if comm.size == 1 else (lambda value, op: comm.allreduce(value, op))
+        with reducing_with(reducer):
+            self._solve(show_progress)
+
+    def _solve(self, show_progress: bool | None) -> None:
         if show_progress is not None:
             self.show_progress = show_progress
         self.check_settings()
