@@ -807,6 +807,7 @@ class Solver:
             self._solve(show_progress)
 
     def _solve(self, show_progress: bool | None) -> None:
+        assert self.integrator is not None  # (checked by solve)
         if show_progress is not None:
             self.show_progress = show_progress
         self.check_settings()
