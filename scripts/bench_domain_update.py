@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import statistics
 import sys
 import tempfile
@@ -64,6 +65,15 @@ def main() -> None:
     app = load_scene(args.example)()
     out = os.path.join(tempfile.gettempdir(), f"psph-update-{os.getppid()}")
     os.makedirs(out, exist_ok=True)
+    try:
+        measure(app, out, args)
+    finally:
+        # (the run's log, .info and lock: nothing of it is kept)
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def measure(app: Any, out: str, args: argparse.Namespace) -> None:
+    """Run the warm-up steps in ``out``, then time the update both ways."""
     app.setup(["--disable-output", "--no-plot", "-q", "-d", out, "--max-steps",
                str(args.warmup)] + [a for a in args.example_args if a != "--"])
     solver = app.solver
