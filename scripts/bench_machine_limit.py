@@ -162,14 +162,16 @@ def run_pair(dx: float, steps: int, syncs: int, block: int, extra: list[str]) ->
     cmd = [*mpiexec_command(2), sys.executable, os.path.abspath(__file__), "--worker",
            "--dx", repr(dx), "--steps", str(steps), "--syncs", str(syncs), "--block",
            str(block), "--out", out, "--", *extra]
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    runs = [os.path.join(out, f"rank{r}") for r in range(2)]
-    ranks = [ranks_of(d) for d in runs]
-    times = []
-    for d in runs:
-        with open(os.path.join(d, "pair_times.json")) as fh:
-            times.append(json.load(fh))
-    shutil.rmtree(out, ignore_errors=True)
+    try:
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        runs = [os.path.join(out, f"rank{r}") for r in range(2)]
+        ranks = [ranks_of(d) for d in runs]
+        times = []
+        for d in runs:
+            with open(os.path.join(d, "pair_times.json")) as fh:
+                times.append(json.load(fh))
+    finally:  # (also when the job failed)
+        shutil.rmtree(out, ignore_errors=True)
     if ranks != [1, 1]:
         raise SystemExit(f"bench_machine_limit: the pair's copies ran on {ranks} ranks, "
                          "not one each: the bound would include a decomposition")
@@ -188,10 +190,11 @@ def run_psph(dx: float, steps: int, nprocs: int | None, extra: list[str]) -> flo
         env["PSPH_NO_MPI"] = "1"
     else:
         cmd = [*mpiexec_command(nprocs), *cmd]
-    subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
-    seconds = step_seconds(out)
-    shutil.rmtree(out, ignore_errors=True)
-    return seconds
+    try:
+        subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
+        return step_seconds(out)
+    finally:  # (also when the run failed)
+        shutil.rmtree(out, ignore_errors=True)
 
 
 def main() -> None:

@@ -233,12 +233,14 @@ def main() -> None:
     cmd = [*mpiexec_command(2), sys.executable, os.path.abspath(__file__), "--worker",
            "--dx", repr(args.dx), "--cycles", str(args.cycles), "--block", str(args.block),
            "--out", out, *(["--bound"] if args.bound else []), "--", *extra]
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    records = []
-    for r in range(2):
-        with open(os.path.join(out, f"record{r}.json")) as fh:
-            records.append(json.load(fh))
-    shutil.rmtree(out, ignore_errors=True)
+    try:
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        records = []
+        for r in range(2):
+            with open(os.path.join(out, f"record{r}.json")) as fh:
+                records.append(json.load(fh))
+    finally:  # (also when the job failed)
+        shutil.rmtree(out, ignore_errors=True)
     res = analyse(records)
     for k, c in enumerate(res["cycles"]):
         print(f"cycle {k + 2}: 2 ranks {1e3 * c['parallel']:.3f} ms/step, serial "

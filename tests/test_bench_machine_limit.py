@@ -36,3 +36,15 @@ def test_bad_options_are_named():
     proc = subprocess.run([sys.executable, SCRIPT, "--dx", "0", "--repeat", "1"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0 and "--dx must be > 0" in proc.stderr
+
+
+def test_a_failed_job_leaves_no_temporary_directory(tmp_path):
+    """The pair's directory is removed when its job fails too (a bad example
+    option here): one was left in /tmp for every failed run."""
+    env = {k: v for k, v in os.environ.items() if k != "PSPH_NO_MPI"}
+    env["TMPDIR"] = str(tmp_path)
+    proc = subprocess.run([sys.executable, SCRIPT, "--dx", "0.1", "--steps", "4",
+                           "--repeat", "1", "--block", "2", "--", "--no-such-option"],
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode != 0 and "--no-such-option" in proc.stderr, proc.stderr
+    assert os.listdir(tmp_path) == []

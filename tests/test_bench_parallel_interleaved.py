@@ -67,3 +67,15 @@ def test_the_bound_is_twice_the_half_pair_alone_over_together():
     res = bpi.analyse(rec)
     assert res["bound"] == pytest.approx(1.8)
     assert res["share_of_bound"] == pytest.approx(1.5 / 1.8)
+
+
+def test_a_failed_job_leaves_no_temporary_directory(tmp_path):
+    """The workers' directory is removed when the 2-rank job fails too (a bad
+    example option here): one was left in /tmp for every failed run."""
+    env = {k: v for k, v in os.environ.items() if k != "PSPH_NO_MPI"}
+    env["TMPDIR"] = str(tmp_path)
+    proc = subprocess.run([sys.executable, SCRIPT, "--dx", "0.1", "--cycles", "2",
+                           "--block", "3", "--", "--no-such-option"],
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode != 0 and "--no-such-option" in proc.stderr, proc.stderr
+    assert os.listdir(tmp_path) == []
