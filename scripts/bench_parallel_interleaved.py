@@ -105,6 +105,11 @@ def worker(dx: float, cycles: int, block: int, out: str, extra: list[str],
             def pre_step(self, solver) -> None:
                 clock.pre_step()
 
+            # only a clock: the domain update stays cut to what a step leaves
+            # stale, as in a run without it (a callback of the user's would
+            # make every update carry everything)
+            pre_step.psph_reads_only = True  # type: ignore[attr-defined]
+
         class Synced(Timed):
             def post_step(self, solver) -> None:
                 # the half-size pair stepping together: a psph step's two
@@ -171,6 +176,8 @@ def worker(dx: float, cycles: int, block: int, out: str, extra: list[str],
             record["half_alone"].append(each_alone(half, half_clock))
     pm = parallel.parallel_manager
     record["rebalances"] = pm.balancer.n_rebalances if pm is not None else None
+    # (whether the 2-rank run's domain updates were cut to the plan)
+    record["update_cut"] = pm is not None and pm._stale is not None
     record["iterations"] = [parallel.solver.iteration, serial.solver.iteration]
     with open(os.path.join(out, f"record{world.rank}.json"), "w") as fh:
         json.dump(record, fh)
@@ -261,7 +268,8 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"dx": args.dx, "block": args.block, "extra": extra, **res,
-                       "iterations": records[0]["iterations"]}, fh, indent=1)
+                       "iterations": records[0]["iterations"],
+                       "update_cut": [r.get("update_cut") for r in records]}, fh, indent=1)
 
 
 if __name__ == "__main__":

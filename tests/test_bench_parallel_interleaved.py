@@ -27,6 +27,8 @@ def test_the_three_runs_advance_together_and_every_cycle_has_its_speedup(tmp_pat
     data = json.loads(out.read_text())
     # the 2-rank run and each serial copy took 3 blocks of 4 steps
     assert data["iterations"] == [12, 12]
+    # the 2-rank run's step clock does not turn off the cut domain update
+    assert data["update_cut"] == [True, True]
     assert len(data["cycles"]) == 2          # the first cycle is dropped
     for c in data["cycles"]:
         assert c["parallel"] > 0 and min(c["serial"]) > 0
