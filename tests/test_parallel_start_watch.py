@@ -205,3 +205,21 @@ def test_a_serial_run_forks_no_watcher():
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "None"
+
+
+def test_the_timeout_is_read_as_the_collective_watchdogs(monkeypatch):
+    """One reading of a timeout variable for both watchers (they were two
+    copies of the same code): the same errors, the same values."""
+    from psph.parallel import watchdog
+
+    for raw, want in (("2.5", 2.5), ("0", 0.0), ("", start_watch.DEFAULT_TIMEOUT)):
+        monkeypatch.setenv("PSPH_MPI_START_TIMEOUT", raw)
+        assert start_watch.start_timeout() == want == watchdog.seconds_from_environment(
+            "PSPH_MPI_START_TIMEOUT", start_watch.DEFAULT_TIMEOUT, "the MPI start-up watcher")
+    monkeypatch.setenv("PSPH_MPI_START_TIMEOUT", "soon")
+    with pytest.raises(ValueError, match=r"\(0 turns the MPI start-up watcher off\)"):
+        start_watch.start_timeout()
+    monkeypatch.setenv("PSPH_COLLECTIVE_TIMEOUT", "soon")
+    with pytest.raises(ValueError, match=r"PSPH_COLLECTIVE_TIMEOUT='soon' .*\(0 turns the "
+                                         r"watchdog off\)"):
+        watchdog.timeout_from_environment()

@@ -41,6 +41,8 @@ import time
 import warnings
 from typing import Iterator
 
+from .watchdog import seconds_from_environment
+
 #: seconds a rank may wait in MPI's start-up before the watcher ends it
 DEFAULT_TIMEOUT = 60.0
 
@@ -63,18 +65,8 @@ _RANK_VARIABLES = (("PMI_RANK", "PMI_SIZE"), ("OMPI_COMM_WORLD_RANK", "OMPI_COMM
 def start_timeout() -> float:
     """The timeout set by ``PSPH_MPI_START_TIMEOUT`` (or the default);
     0 means no watcher."""
-    raw = os.environ.get(TIMEOUT_VARIABLE, "").strip()
-    if not raw:
-        return DEFAULT_TIMEOUT
-    try:
-        value = float(raw)
-    except ValueError:
-        raise ValueError(f"{TIMEOUT_VARIABLE}={raw!r} is not a number of seconds "
-                         "(0 turns the MPI start-up watcher off)") from None
-    if value != value or value < 0:
-        raise ValueError(f"{TIMEOUT_VARIABLE}={raw!r} must be 0 (off) or a positive "
-                         "number of seconds")
-    return value
+    return seconds_from_environment(TIMEOUT_VARIABLE, DEFAULT_TIMEOUT,
+                                    "the MPI start-up watcher")
 
 
 def _who() -> str:

@@ -61,20 +61,27 @@ _INTERNAL = (os.path.join("psph", "parallel", "communicator.py"),
              os.path.join("psph", "base", "reduce_array.py"))
 
 
-def timeout_from_environment() -> float:
-    """The timeout set by ``PSPH_COLLECTIVE_TIMEOUT`` (or the default)."""
-    raw = os.environ.get("PSPH_COLLECTIVE_TIMEOUT", "").strip()
+def seconds_from_environment(variable: str, default: float, what: str) -> float:
+    """The seconds the environment variable ``variable`` sets (``default``
+    when it is unset or empty; 0 turns ``what`` off); a value that is no
+    number, negative or NaN is an error naming the variable."""
+    raw = os.environ.get(variable, "").strip()
     if not raw:
-        return DEFAULT_TIMEOUT
+        return default
     try:
         value = float(raw)
     except ValueError:
-        raise ValueError(f"PSPH_COLLECTIVE_TIMEOUT={raw!r} is not a number of seconds "
-                         "(0 turns the watchdog off)") from None
+        raise ValueError(f"{variable}={raw!r} is not a number of seconds "
+                         f"(0 turns {what} off)") from None
     if value != value or value < 0:
-        raise ValueError(f"PSPH_COLLECTIVE_TIMEOUT={raw!r} must be 0 (off) or a positive "
+        raise ValueError(f"{variable}={raw!r} must be 0 (off) or a positive "
                          "number of seconds")
     return value
+
+
+def timeout_from_environment() -> float:
+    """The timeout set by ``PSPH_COLLECTIVE_TIMEOUT`` (or the default)."""
+    return seconds_from_environment("PSPH_COLLECTIVE_TIMEOUT", DEFAULT_TIMEOUT, "the watchdog")
 
 
 def describe_stack(frame: Any, depth: int = 3) -> str:
