@@ -15,6 +15,7 @@ import pytest
 from psph.parallel.communicator import get_communicator
 from psph.parallel.testing import assert_all_ranks, shared_tempdir
 from psph.solver import io
+from psph.sph.equation import Equation, Group
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLES = os.path.join(ROOT, "examples")
@@ -355,16 +356,17 @@ def test_halo_exchanges_per_step(wall, refreshes):
                       f"{ae.plan.refreshes}"])
 
 
-def _copies_after_each_update(wall, steps=6, callback=None):
-    """Run the dam break on the ranks and, after each domain update that kept
-    the halos, compare every copy's halo properties with what a refresh of
-    every one of them gives: problems, and the properties the updates
-    carried per array."""
+def _copies_after_each_update(wall, steps=6, callback=None, app=None):
+    """Run the dam break (or ``app``, set up) on the ranks and, after each
+    domain update that kept the halos, compare every copy's halo properties
+    with what a refresh of every one of them gives: problems, and the
+    properties the updates carried per array."""
     comm = get_communicator()
     base = shared_dir(comm)
-    app = dam_break_app()(fname="dam_break")
-    app.setup(["-q", "--no-plot", "-d", os.path.join(base, wall), "--dx", "0.04",
-               "--max-steps", "2", "--disable-output", "--wall", wall])
+    if app is None:
+        app = dam_break_app()(fname="dam_break")
+        app.setup(["-q", "--no-plot", "-d", os.path.join(base, wall), "--dx", "0.04",
+                   "--max-steps", "2", "--disable-output", "--wall", wall])
     app.run()
     solver, pm = app.solver, app.solver.parallel_manager
     if callback is not None:
@@ -449,3 +451,57 @@ def test_a_users_callback_makes_every_domain_update_refresh_everything():
     if "m" not in seen.get("fluid", set()) or "h" not in seen.get("fluid", set()):
         problems.append(f"the updates carried {seen}")
     assert_all_ranks(get_communicator(), problems)
+
+
+class ReadsQ2(Equation):
+    """A neighbour sum of ``s_q2``, before ``q2`` is computed again."""
+
+    def initialize(self, d_idx, d_s):
+        d_s[d_idx] = 0.0
+
+    def loop(self, d_idx, s_idx, d_s, s_q2, WIJ):
+        d_s[d_idx] += s_q2[s_idx] * WIJ
+
+
+class RFromY(Equation):
+    def loop(self, d_idx, d_r, d_y):
+        d_r[d_idx] = d_y[d_idx]
+
+
+class Q2FromR(Equation):
+    def loop(self, d_idx, d_q2, d_r):
+        d_q2[d_idx] = 2.0 * d_r[d_idx]
+
+
+@pytest.mark.mpi
+def test_what_a_copy_computes_from_its_shifted_coordinates_reaches_the_next_step_right():
+    """Doubly periodic: r = y on every particle (real=False: a periodic copy's
+    r is its shifted y), then q2 = 2 r (real=False), read by a neighbour sum
+    at the start of the next evaluation. q2 differs on a periodic copy as r
+    does, so the update must carry it: it was left out (only r, read from y,
+    counted) and the copies' q2 after an update were not their originals'."""
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    from periodic_app import PeriodicShear
+
+    class Chained(PeriodicShear):
+        def create_particles(self):
+            arrays = super().create_particles()
+            for name in ("r", "q2", "s"):
+                arrays[0].add_property(name)
+            return arrays
+
+        def create_equations(self):
+            return [Group([ReadsQ2("fluid", ["fluid"])]), *super().create_equations(),
+                    Group([RFromY("fluid", None)], real=False),
+                    Group([Q2FromR("fluid", None)], real=False)]
+
+    comm = get_communicator()
+    app = Chained(fname="chained")
+    app.setup(["-q", "-d", os.path.join(shared_dir(comm), "chained"), "--nx", "12",
+               "--max-steps", "2", "--disable-output"])
+    problems, seen, _ = _copies_after_each_update("periodic", app=app)
+    if not seen:
+        problems.append("no update kept the halos")
+    elif not {"r", "q2"} <= seen.get("fluid", set()):
+        problems.append(f"the updates carried {seen}")
+    assert_all_ranks(comm, problems)

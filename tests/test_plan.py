@@ -669,3 +669,23 @@ def test_a_real_false_write_at_a_constant_index_stays_stale_on_the_copies():
     with pytest.warns(RankDependentWriteWarning):
         stale = _stale([Group([WritesFirstP("fluid", None)], real=False)])
     assert "p" in stale["fluid"]
+
+
+class PFromQ(Equation):
+    def loop(self, d_idx, d_p, d_q):
+        d_p[d_idx] = 2.0 * d_q[d_idx]
+
+
+@pytest.mark.parametrize("reader_first", [True, False])
+def test_what_a_real_false_pass_computes_from_a_coordinates_value_is_stale_too(reader_first):
+    """q from x and y (real=False), then p from q (real=False): p differs on a
+    periodic copy as q does, so the update carries it too; a neighbour pass
+    reading s_p before p is computed again would read the copies' own p
+    otherwise. Whatever the order of the groups."""
+    chain = [Group([E.ScaleByMatrix("fluid", None, mat=[0.0] * 9)], real=False),
+             Group([PFromQ("fluid", None)], real=False)]
+    reader = [Group([E.ReadPQ("fluid", ["fluid"])])]
+    stale = _stale(reader + chain if reader_first else chain[::-1] + reader)
+    assert {"q", "p", "s"} <= stale["fluid"]
+    # p from rho alone (no coordinate behind it) is still not carried
+    assert "p" not in _stale([Group([E.WriteP("fluid")], real=False)] + reader)["fluid"]

@@ -999,9 +999,11 @@ def stale_at_update(groups: Sequence[GroupPlan], stages: Mapping[str, Sequence[P
     the same arithmetic: what only such passes write is never stale, and
     is not sent, unless the pass reads a coordinate or a bookkeeping
     property (a periodic copy's coordinates are shifted, and a copy's
-    ``tag``, ``pid`` are not its original's) or writes at an index that does
-    not depend on the particle (``d_x[0]``: the copies' loop writes it too).
-    A property no pass or stage writes is never stale.
+    ``tag``, ``pid`` are not its original's), or what such a pass computed
+    from them on the copies (to a fixed point: ``r`` from ``x``, then ``p``
+    from ``r``), or writes at an index that does not depend on the particle
+    (``d_x[0]``: the copies' loop writes it too). A property no pass or
+    stage writes is never stale.
 
     Returns None when a group runs Python the plan does not see (``pre``,
     ``post``, ``condition``, ``reduce``, ``py_initialize``): that may write
@@ -1010,21 +1012,42 @@ def stale_at_update(groups: Sequence[GroupPlan], stages: Mapping[str, Sequence[P
     if any(_opaque(gp, objects) for gp in groups):
         return None
     out: dict[str, set[str]] = {}
+    passes: list[Pass] = []
 
     def visit(gp: GroupPlan) -> None:
         if gp.children:
             for child in gp.children:
                 visit(child)
             return
-        for p in gp.passes:
-            if p.real or p.kind == "neighbours" or p.copy_reads & _SHIFTED or \
-                    any(getattr(c.func, "constant_writes", ()) for c in p.all_calls()):
-                out.setdefault(p.dest, set()).update(p.writes)
+        passes.extend(gp.passes)
 
     for gp in groups:
         visit(gp)
-    for passes in stages.values():
+    # What a copy computes differently from its original: the coordinates and
+    # bookkeeping properties, and (to a fixed point) what a real=False
+    # particle pass computes from those on the copies (r from x, then p from
+    # r: p differs on a periodic copy too, and a pass reading it before p is
+    # computed again would read it stale).
+    differs: dict[str, set[str]] = {}
+    changed = True
+    while changed:
+        changed = False
         for p in passes:
+            if p.real or p.kind == "neighbours":
+                continue
+            if p.copy_reads & (_SHIFTED | differs.get(p.dest, set())) or \
+                    any(getattr(c.func, "constant_writes", ()) for c in p.all_calls()):
+                mine = differs.setdefault(p.dest, set())
+                if not p.writes <= mine:
+                    mine.update(p.writes)
+                    changed = True
+    for p in passes:
+        if p.real or p.kind == "neighbours":
+            out.setdefault(p.dest, set()).update(p.writes)
+    for dest, props in differs.items():
+        out.setdefault(dest, set()).update(props)
+    for stage in stages.values():
+        for p in stage:
             out.setdefault(p.dest, set()).update(p.writes)
     return out
 
