@@ -408,3 +408,29 @@ class PairUsesNbrs(Equation):
     def loop_pair(self, d_idx, s_idx, d_sa, s_sa, NBRS, N_NBRS):
         d_sa[d_idx] += N_NBRS
         s_sa[s_idx] += N_NBRS
+
+
+# -- an equation in the wrong group (psph.codegen.group_order) ------------------------
+class MomentumLike(Equation):
+    """Reads the neighbours' density and pressure (as a momentum equation does)."""
+
+    def initialize(self, d_idx, d_sb):
+        d_sb[d_idx] = 0.0
+
+    def loop(self, d_idx, s_idx, d_sb, d_rho, s_rho, s_m, s_p, WIJ):
+        d_sb[d_idx] += s_m[s_idx] * (s_p[s_idx] / (s_rho[s_idx] * s_rho[s_idx])
+                                     + 1.0 / d_rho[d_idx]) * WIJ
+
+
+class SmoothsItsOwnSa(Equation):
+    """Writes ``sa`` from the neighbours' ``sa`` in the same loop (Jacobi done wrong)."""
+
+    def loop(self, d_idx, s_idx, d_sa, s_sa, WIJ):
+        d_sa[d_idx] = 0.5 * d_sa[d_idx] + s_sa[s_idx] * WIJ
+
+
+class NamesSaButNeverReadsIt(Equation):
+    """Takes ``s_sa`` among its arguments without reading it."""
+
+    def loop(self, d_idx, s_idx, d_sb, s_sa, s_m, WIJ):
+        d_sb[d_idx] += s_m[s_idx] * WIJ

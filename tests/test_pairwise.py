@@ -409,11 +409,11 @@ def test_reading_a_neighbours_sum_keeps_the_loop_per_particle():
     _, loops = sources_of([Group([E.PairSum("fluid", ["fluid"]),
                                   E.PairReadsSa("fluid", ["fluid"])])])
     assert loops["fluid"].symmetric
-    _, loops = sources_of([Group([E.PairSum("fluid", ["fluid"]),
-                                  E.PairReadsNeighbourSa("fluid", ["fluid"])])])
-    assert not loops["fluid"].symmetric
-    assert loops["fluid"].not_symmetric.startswith(
-        "PairReadsNeighbourSa.loop reads s_sa, which the pass writes")
+    # A neighbour's sum read in the loop that writes it is an equation in the
+    # wrong group, refused before the symmetry is looked at (test_plan.py).
+    with pytest.raises(CodeGenerationError, match="PairReadsNeighbourSa.loop .* reads s_sa"):
+        sources_of([Group([E.PairSum("fluid", ["fluid"]),
+                           E.PairReadsNeighbourSa("fluid", ["fluid"])])])
 
 
 def test_the_adami_dam_break_fluid_pairs_are_pairwise():

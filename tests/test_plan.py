@@ -320,6 +320,46 @@ def _union(passes, what):
     return out
 
 
+def test_an_equation_reading_what_its_group_writes_on_the_neighbours_is_refused():
+    # The density sum and a momentum-like equation that reads the neighbours'
+    # rho in one group: each neighbour's rho would be its old value, a partial
+    # sum or zero (reset in initialize), by the order of the particles and the
+    # rank count. The error names both equations, their lines and the fix.
+    with pytest.raises(CodeGenerationError) as err:
+        plan_of([Group([E.SummationDensity("fluid", ["fluid"]),
+                        E.MomentumLike("fluid", ["fluid"])])])
+    msg = str(err.value)
+    assert msg.startswith("group 0: MomentumLike.loop (")
+    assert "equations_for_tests.py, line " in msg
+    assert "reads s_rho, the neighbours' 'rho' of array 'fluid', while " \
+           "SummationDensity.loop (" in msg
+    assert "Put SummationDensity in a Group before the one of MomentumLike" in msg
+    # the same equations in two groups are the right way round
+    plan_of([Group([E.SummationDensity("fluid", ["fluid"])]),
+             Group([E.MomentumLike("fluid", ["fluid"])])])
+
+
+def test_an_equation_reading_the_neighbours_value_it_writes_is_refused():
+    with pytest.raises(CodeGenerationError, match=r"group 1: SmoothsItsOwnSa.loop \(.*\) "
+                       r"reads s_sa, the neighbours' 'sa' of array 'fluid', while it writes "
+                       r"'sa' of 'fluid' itself .* copy it to 'sa' in post_loop or in a "
+                       r"later Group"):
+        plan_of([Group([E.SumWA("fluid", ["fluid"])]),
+                 Group([E.SmoothsItsOwnSa("fluid", ["fluid"])])])
+
+
+def test_reading_what_the_group_writes_is_allowed_where_the_order_cannot_matter():
+    # another array's sum (its destination's passes ran before), the value
+    # written in initialize (a pass of its own before the neighbour loop), an
+    # argument that is named but never read, the particle's own sum
+    plan_of([Group([E.SummationDensity("solid", ["solid"]),
+                    E.MomentumLike("fluid", ["solid"])])])
+    plan_of([Group([E.TaitLike("fluid"), E.MomentumLike("fluid", ["fluid"])])])
+    plan_of([Group([E.SumWA("fluid", ["fluid"]),
+                    E.NamesSaButNeverReadsIt("fluid", ["fluid"])])])
+    plan_of([Group([E.PairSum("fluid", ["fluid"]), E.PairReadsSa("fluid", ["fluid"])])])
+
+
 def test_pass_writes_and_source_reads():
     g = Group([E.SumWA("fluid", ["fluid", "solid"]), E.TaitLike("fluid"),
                E.PostOnly("fluid"), E.VelocityDivergence("solid", ["fluid"])])

@@ -36,6 +36,7 @@ from ..lang.symbols import (
     neighbour_test_properties,
     properties_read,
 )
+from .group_order import check_neighbour_pass
 from .translator import (
     CodeGenerationError,
     TranslatedFunction,
@@ -615,6 +616,7 @@ class _Builder:
                     passes.append(p)
         for p in passes:
             _analyse(p, self.dim)
+            check_neighbour_pass(p, self.objects)
             for sl in p.sources:
                 if sl.pair_calls:
                     sl.not_symmetric = _symmetry(sl, p, group, self.objects)
