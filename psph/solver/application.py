@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dis
 import faulthandler
 import fnmatch
 import functools
@@ -117,8 +118,9 @@ def _named_products(cls: type) -> list[tuple[str, str, int]]:
             if inspect.isfunction(func) and \
                     os.path.realpath(func.__code__.co_filename) == here:
                 code = func.__code__
-                last = max((line for _, _, line in code.co_lines() if line is not None),
-                           default=code.co_firstlineno)
+                # (dis.findlinestarts, not code.co_lines: that is Python 3.10's)
+                last = max((line for _, line in dis.findlinestarts(code)
+                            if line is not None), default=code.co_firstlineno)
                 spans.append((code.co_firstlineno, last))
         for match in _PRODUCT_CALL.finditer(text):
             line = 1 + text.count("\n", 0, match.start())

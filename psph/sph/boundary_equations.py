@@ -25,13 +25,15 @@ boundary kernel) were read from its ``boundary_equations`` module.
 from __future__ import annotations
 
 from math import fabs
-from typing import Sequence
+from typing import Optional, Sequence, Union
 
 from .equation import Equation
 
 __all__ = ["MonaghanBoundaryForce", "MonaghanKajtarBoundaryForce", "wendland_quintic"]
 
-Sources = Sequence[str] | str | None
+# (typing's spelling: a module-level alias is evaluated at import, and
+# ``X | Y`` of types needs Python 3.10; psph supports 3.9)
+Sources = Optional[Union[Sequence[str], str]]
 
 
 def wendland_quintic(rij=1.0, h=1.0):

@@ -58,7 +58,7 @@ References
 from __future__ import annotations
 
 import logging
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Optional, Sequence, Union
 
 from ...base.particle_array import ParticleArray
 from ...base.utils import get_particle_array
@@ -78,7 +78,9 @@ __all__ = [
     "get_particle_array_edac_solid",
 ]
 
-Sources = Sequence[str] | str | None
+# (typing's spelling: a module-level alias is evaluated at import, and
+# ``X | Y`` of types needs Python 3.10; psph supports 3.9)
+Sources = Optional[Union[Sequence[str], str]]
 
 logger = logging.getLogger("psph")
 

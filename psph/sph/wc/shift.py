@@ -39,7 +39,7 @@ References
 from __future__ import annotations
 
 from math import sqrt
-from typing import Any, Sequence
+from typing import Any, Optional, Sequence, Union
 
 from ..equation import Equation, declare
 from ..pair_helpers import pair_vector
@@ -47,7 +47,9 @@ from ..pair_helpers import pair_vector
 # (ShiftPositions is also importable from here, loaded on first use.)
 __all__ = ["FickianShiftVelocity", "SimpleShift", "FickianShift", "CorrectVelocities"]
 
-Sources = Sequence[str] | str | None
+# (typing's spelling: a module-level alias is evaluated at import, and
+# ``X | Y`` of types needs Python 3.10; psph supports 3.9)
+Sources = Optional[Union[Sequence[str], str]]
 
 
 class FickianShiftVelocity(Equation):

@@ -62,7 +62,7 @@ also the unit normal ``normal`` (stride 3) pointing into the fluid.
 from __future__ import annotations
 
 from math import pi, pow, sin
-from typing import Sequence
+from typing import Optional, Sequence, Union
 
 from ..equation import Equation
 
@@ -75,7 +75,9 @@ __all__ = [
     "ClampWallPressure", "SolidWallRepulsion",
 ]
 
-Sources = Sequence[str] | str | None
+# (typing's spelling: a module-level alias is evaluated at import, and
+# ``X | Y`` of types needs Python 3.10; psph supports 3.9)
+Sources = Optional[Union[Sequence[str], str]]
 
 
 class SummationDensity(Equation):
