@@ -6,6 +6,8 @@ prototypes keep the command line's level, everything after the first of
 them drops to the cold level, and C it does not recognise is left alone.
 """
 
+from __future__ import annotations
+
 import re
 
 import equations_for_tests as E
