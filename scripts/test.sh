@@ -3,6 +3,13 @@
 # mypy, the serial tests, then the MPI tests on 2 and on 3 ranks.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+# PSPH_PYTHON=/path/to/python3.X: the suite with that Python, in a virtual
+# environment of its own (.venv-3.X unless PSPH_VENV names one); see README.
+if [ -n "${PSPH_PYTHON:-}" ]; then
+    PSPH_PY_VERSION="$("$PSPH_PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
+    export PYTHON="$PSPH_PYTHON"
+    export PSPH_VENV="${PSPH_VENV:-$ROOT/.venv-$PSPH_PY_VERSION}"
+fi
 source "$ROOT/scripts/env.sh"
 cd "$ROOT"
 source "$ROOT/scripts/pytest_step.sh"
@@ -13,9 +20,13 @@ export PSPH_CACHE_DIR="${PSPH_CACHE_DIR:-$ROOT/build/test-cache}"
 # which would otherwise compile psph's modules again (0.15-0.35 s each).
 unset PYTHONDONTWRITEBYTECODE
 
-echo "== lint (ruff) and type check (mypy) of psph"
-ruff check psph tests examples scripts
-mypy psph
+if [ -z "${PSPH_PYTHON:-}" ]; then
+    echo "== lint (ruff) and type check (mypy) of psph"
+    ruff check psph tests examples scripts
+    mypy psph
+else
+    echo "== Python $PSPH_PY_VERSION ($PSPH_PYTHON): lint and type check left to CI's Python"
+fi
 # The serial tests run in PSPH_TEST_GROUPS groups of modules at once (default:
 # one per core, at most 4), balanced by tests/module_times.json. Given
 # arguments (a file, -k, -x, ...), they run as one pytest command instead.
