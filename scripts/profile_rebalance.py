@@ -131,7 +131,7 @@ def main() -> None:
         costs = solver._particle_costs()
         weights = lb.calibrate(costs, {n: float(c.sum()) for n, c in costs.items()}, comm)
         weights = {n: w * scale for n, w in weights.items()}
-        balancer._do_rebalance(weights)
+        balancer._do_rebalance(weights, time.perf_counter())
         total.append(CLOCK[0]() - t0)
         if profiler is not None:
             profiler.disable()
@@ -149,6 +149,9 @@ def main() -> None:
         every.append(CLOCK[0]() - t0)
 
     balancer._rebalance = timed_rebalance
+    # (clocks only: the domain update may carry what the plan says)
+    pre_step.psph_reads_only = True  # type: ignore[attr-defined]
+    post_step.psph_reads_only = True  # type: ignore[attr-defined]
     solver.add_pre_step_callback(pre_step)
     solver.add_post_step_callback(post_step)
     solver.max_steps = args.warmup + args.rebalances * (args.gap + 1) + 2

@@ -18,6 +18,7 @@ import ast
 import difflib
 import inspect
 import re
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -47,6 +48,12 @@ from .translator import (
 )
 
 KERNEL_METHODS = ("kernel", "gradient", "dwdq", "gradient_h")
+
+
+class RankDependentWriteWarning(UserWarning):
+    """A compiled method writes a per-particle property at an index that does
+    not depend on the particle (``d_x[0]``): its result depends on the order
+    of the particles and on the number of MPI ranks."""
 
 #: the arguments only ``loop_all`` has: the neighbours of the destination
 #: particle in one source array (their indices) and how many there are
@@ -208,6 +215,10 @@ class ModulePlan:
     #: array -> the properties some pass or stepper stage writes on its
     #: particles (what a step can change)
     written: dict[str, set[str]] = field(default_factory=dict)
+    #: array -> the properties a step can leave out of date on its copies
+    #: by the time of a domain update (see :func:`stale_at_update`); None
+    #: when Python code the plan does not see runs among the groups
+    stale_at_update: dict[str, set[str]] | None = None
 
     def describe(self) -> str:
         """A human-readable summary of the loops (for ``--print-plan`` style use)."""
@@ -266,6 +277,8 @@ class _Builder:
         self.kernel_methods = {m: f"K_{m}" for m in KERNEL_METHODS
                                if callable(getattr(kernel, m, None))}
         self.helper_functions: list[TranslatedFunction] = []
+        #: the constant-index writes warned of (:meth:`warn_constant_writes`)
+        self._warned: set[tuple[Any, ...]] = set()
         #: helper function -> its translation (each is translated once)
         self._helpers: dict[Any, TranslatedFunction] = {}
         self._helper_count = 0
@@ -440,7 +453,34 @@ class _Builder:
             function_writes=function_writes,
             local_args={"s_idx": "long"} if method == "loop_all" else None)
         self.functions.append(fn)
+        self.warn_constant_writes(obj, method, fn, dest, source)
         return Call(obj_index, method, fn, [a for a in argnames if a in types])
+
+    def warn_constant_writes(self, obj: Any, method: str, fn: TranslatedFunction, dest: str,
+                             source: str | None) -> None:
+        """Warn, once per method and line, of a write to a per-particle
+        property at an index that does not depend on the particle (a
+        constant's element, ``d_pmax[0]``, is one value per array: no warning)."""
+        owner = obj.__class__.__name__
+        for name, index, filename, line in fn.constant_writes:
+            arr = dest if name.startswith("d_") else source
+            if arr is None or name[2:] not in self.arrays[arr].properties:
+                continue
+            key = (type(obj), method, name, filename, line)
+            if key in self._warned:
+                continue
+            self._warned.add(key)
+            which = "d_idx" if name.startswith("d_") else "s_idx"
+            warnings.warn_explicit(
+                f"{owner}.{method} ({filename}, line {line}): writes {name}[{index}], an "
+                f"element of the per-particle property {name[2:]!r} of array {arr!r}, at "
+                f"an index that does not depend on the particle ({which}): the method runs "
+                "for every particle, and each writes that same element (the particle that "
+                "comes first, on each MPI rank its own), so the result depends on the "
+                "particles' order and on the number of ranks. Index it with "
+                f"{which}, or keep one value per array in a constant "
+                "(ParticleArray.add_constant) and combine the ranks' values in "
+                "reduce(self, dst, t, dt)", RankDependentWriteWarning, filename, line)
 
     def helpers_of(self, obj: Any
                    ) -> tuple[dict[str, str], dict[str, str], dict[str, set[int]]]:
@@ -926,6 +966,71 @@ def _written(passes: Sequence[Pass], arrays: Mapping[str, ParticleArray]
     return out
 
 
+#: what a copy holds differently from its original: the coordinates (a
+#: periodic copy's are shifted) and the bookkeeping properties
+_SHIFTED = frozenset(("x", "y", "z", "tag", "pid", "gid"))
+
+
+def _opaque(gp: GroupPlan, objects: Sequence[Any]) -> bool:
+    """Whether a group runs Python that may write properties the plan does
+    not see: its ``pre``/``post``/``condition`` callables, ``reduce`` or
+    ``py_initialize`` of its equations (in it or its sub-groups)."""
+    g = gp.group
+    if g.pre is not None or g.post is not None or g.condition is not None or gp.reducers:
+        return True
+    if any(callable(getattr(eq, "py_initialize", None)) for eq in g.equations
+           if not isinstance(eq, Group)):
+        return True
+    return any(_opaque(child, objects) for child in gp.children)
+
+
+def stale_at_update(groups: Sequence[GroupPlan], stages: Mapping[str, Sequence[Pass]],
+                    objects: Sequence[Any] = ()) -> dict[str, set[str]] | None:
+    """Per array, the properties whose values on the copies a step can leave
+    different from their originals' by the time of a domain update (what the
+    update's refresh must carry; the rest are equal on the copies already).
+
+    Stepper stages write local particles only, so what they write is stale.
+    In the evaluation, a neighbour pass is right on local particles only
+    (its copies' sums are cut off at the halo's edge) and a pass of a
+    ``real=True`` group writes local particles only: what they write is
+    stale too. A particle pass of a ``real=False`` group (an equation of
+    state) computes its copies' values itself, from the copies' values of
+    what it reads, which are their originals' at that point (the update
+    carries what is stale, the evaluation's own refreshes the rest), by
+    the same arithmetic: what only such passes write is never stale, and
+    is not sent, unless the pass reads a coordinate or a bookkeeping
+    property (a periodic copy's coordinates are shifted, and a copy's
+    ``tag``, ``pid`` are not its original's) or writes at an index that does
+    not depend on the particle (``d_x[0]``: the copies' loop writes it too).
+    A property no pass or stage writes is never stale.
+
+    Returns None when a group runs Python the plan does not see (``pre``,
+    ``post``, ``condition``, ``reduce``, ``py_initialize``): that may write
+    anything, and the update must then carry every property.
+    """
+    if any(_opaque(gp, objects) for gp in groups):
+        return None
+    out: dict[str, set[str]] = {}
+
+    def visit(gp: GroupPlan) -> None:
+        if gp.children:
+            for child in gp.children:
+                visit(child)
+            return
+        for p in gp.passes:
+            if p.real or p.kind == "neighbours" or p.copy_reads & _SHIFTED or \
+                    any(getattr(c.func, "constant_writes", ()) for c in p.all_calls()):
+                out.setdefault(p.dest, set()).update(p.writes)
+
+    for gp in groups:
+        visit(gp)
+    for passes in stages.values():
+        for p in passes:
+            out.setdefault(p.dest, set()).update(p.writes)
+    return out
+
+
 def build_plan(particles: Sequence[ParticleArray], groups: Sequence[Group], kernel: Any,
                dim: int, steppers: Mapping[str, Any] | None = None,
                stages: Sequence[str] = (), add_properties: bool = False,
@@ -966,4 +1071,5 @@ def build_plan(particles: Sequence[ParticleArray], groups: Sequence[Group], kern
                       stages=stage_passes,
                       source_arrays=b.source_arrays, refreshes=refresh_schedule(gplans),
                       copy_properties=_copy_properties(b.passes, b.arrays),
-                      written=_written(b.passes, b.arrays))
+                      written=_written(b.passes, b.arrays),
+                      stale_at_update=stale_at_update(gplans, stage_passes, b.objects))

@@ -364,6 +364,8 @@ def _interrupt_between_steps(solver: Solver) -> Iterator[None]:
         if caught:
             raise KeyboardInterrupt
 
+    raise_if_caught.psph_reads_only = True  # type: ignore[attr-defined]
+
     signal.signal(signal.SIGINT, handler)
     solver.pre_step_callbacks.insert(0, raise_if_caught)
     try:
@@ -981,6 +983,10 @@ class Application:
             self.comm.start_watchdog(self.options.collective_timeout)
         self._lock_output_directory()
         self._setup_logging()
+        if self.comm.rank > 0:
+            # every rank generates the same code: one copy of its warnings is enough
+            from ..codegen.plan import RankDependentWriteWarning
+            warnings.filterwarnings("ignore", category=RankDependentWriteWarning)
         self._report_accepted_options()
         self._share_cores_among_ranks()
         if self._stale_temporaries:

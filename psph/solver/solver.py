@@ -40,6 +40,7 @@ from ..base.kernels import CubicSpline
 from ..base.nnps import LinkedListNNPS
 from ..base.particle_array import ParticleArray
 from ..base.protocols import HaloRefresher, Kernel, NeighbourSearch
+from ..base.reduce_array import reducing_with
 from ..parallel.communicator import Communicator, SerialCommunicator
 from ..parallel.load_balance import LoadBalancer
 from . import io
@@ -476,6 +477,7 @@ class Solver:
             pm.balancer.configure(interval=self.balance_interval,
                                   deterministic=self.deterministic)
             pm.use_cost_model(self._particle_costs)
+            pm.balancer.steps_left = self.steps_left
             self.load_balancer = pm.balancer
         for name, props in ae.unused_properties().items():
             if self.rank == 0:
@@ -770,6 +772,18 @@ class Solver:
             dt = self.tf - self.t
         return dt
 
+    def steps_left(self) -> int | None:
+        """The steps left in the run: to ``max_steps``, or to ``tf`` at the
+        last step's size (before a cut to an output time) when fewer; an
+        estimate when the step adapts, the same on every rank (the step size
+        is reduced over them). None when neither bounds the run."""
+        left = None if self.max_steps is None else max(self.max_steps - self.iteration, 0)
+        dt = self._dt_undamped if self._dt_undamped > 0 else self.dt
+        if math.isfinite(self.tf) and dt > 0:
+            by_time = max(math.ceil((self.tf - self.t) / dt - 1e-9), 0)
+            left = by_time if left is None else min(left, by_time)
+        return left
+
     def _done(self) -> bool:
         if self.max_steps is not None and self.iteration >= self.max_steps:
             return True
@@ -785,9 +799,19 @@ class Solver:
         """Run from the current time to ``tf`` (or ``max_steps``)."""
         if self.integrator is None or self.integrator.acceleration_eval is None:
             raise RuntimeError("Solver.solve: call setup() first")
+        # Reductions (parallel_reduce_array in equations and the integrator)
+        # span this run's ranks, whatever another run in the process installed.
+        comm = self.comm
+        reducer = None if comm.size == 1 else (lambda value, op: comm.allreduce(value, op))
+        with reducing_with(reducer):
+            self._solve(show_progress)
+
+    def _solve(self, show_progress: bool | None) -> None:
+        assert self.integrator is not None  # (checked by solve)
         if show_progress is not None:
             self.show_progress = show_progress
         self.check_settings()
+        self._narrow_domain_updates()
         progress = _Progress(self) if self.show_progress and self.rank == 0 else None
         if not self.restarted:
             self.check_health(all_props=True, when="in the initial state")
@@ -846,6 +870,39 @@ class Solver:
         self.timing["nsteps"] += nsteps
         if progress is not None:
             progress.close()
+
+    def _writes_only_what_the_plan_says(self) -> bool:
+        """Whether every step writes only what the compiled plan says
+        (:attr:`~psph.codegen.plan.ModulePlan.stale_at_update`): no Python
+        among the groups, psph's own integrator (a user's ``one_timestep``
+        may write anything) and no callback of the user's. psph's own
+        callbacks that only read carry ``psph_reads_only``."""
+        plan = self._ae.plan
+        if plan.stale_at_update is None:
+            return False
+        if not type(self._integ).__module__.startswith("psph."):
+            return False
+        callbacks = list(self.pre_step_callbacks) + list(self.post_step_callbacks) + \
+            list(getattr(self._integ, "post_stage_callbacks", []))
+        return all(getattr(cb, "psph_reads_only", False) for cb in callbacks)
+
+    def _narrow_domain_updates(self) -> None:
+        """Let the MPI halos' domain update refresh only what a step can leave
+        stale on the copies, and test only the arrays a step can move
+        (:meth:`psph.parallel.manager.ParallelManager.set_step_writes`), when
+        every step writes only what the plan says; else everything, as
+        before. The ranks agree (one allreduce per run): a callback added on
+        some ranks only must not give them different refreshes."""
+        pm = self.parallel_manager
+        if pm is None:
+            return
+        narrow = self._writes_only_what_the_plan_says()
+        narrow = bool(self.comm.allreduce(int(narrow), "min"))
+        plan = self._ae.plan
+        if narrow:
+            pm.set_step_writes(plan.stale_at_update, plan.written)
+        else:
+            pm.set_step_writes(None, None)
 
     def reorder_particles(self) -> None:
         """Put each array's particles in the neighbour grid's space-filling
