@@ -159,6 +159,7 @@ def trace(example: str, argv: list[str], model_every: int = 50,
             dec.imbalance if dec is not None else float("nan"), int(moved)))
 
     balancer._do_rebalance = recorded_do_rebalance  # type: ignore[method-assign]
+    mark.psph_reads_only = True  # type: ignore[attr-defined]  # (only a clock)
     solver.add_pre_step_callback(mark)
     app.run(argv)
     mark(solver)

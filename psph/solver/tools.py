@@ -50,6 +50,9 @@ def _updater(solver: Any) -> Any:
 def _widen_halo(pm: Any, needed: dict[str, Any]) -> None:
     """Let the halo copies carry what a tool reads of them too, when the
     solver's own equations do not read it."""
+    # The tool's passes may write what the solver's plan does not: every
+    # domain update refreshes everything again.
+    pm.writes_unknown()
     current = {k: list(v) for k, v in pm.halo.halo_props.items()}
     if not current:
         return  # every property already goes
@@ -298,6 +301,10 @@ class SimpleRemesher(Tool):
             self._interp = Interpolator(self.solver.particles, x=self._points[0],
                                         y=self._points[1], z=self._points[2],
                                         kernel=self.kernel, equations=self.equations)
+            if self.kernel is self.solver.kernel:
+                # the points are this rank's own particles' and the kernel the
+                # run's, whose reach the halo copies are built for: no warning
+                self._interp._warned_part = True
         else:
             self._interp.update()
         values = {p: np.atleast_1d(self._interp.interpolate(p))[k] for p in self.props}
