@@ -10,6 +10,7 @@ from psph.base.kernels import CubicSpline
 from psph.base.utils import get_particle_array
 from psph.codegen.cython_writer import CANDIDATE_BLOCK, HEADER, write_cython
 from psph.codegen.plan import build_plan
+from psph.codegen.translator import CodeGenerationError
 from psph.sph.equation import Group
 
 
@@ -297,13 +298,16 @@ def test_a_binned_destination_is_walked_cell_by_cell():
                                     E.SumWA("solid", ["fluid"])])], False),
                            # where the order of the destinations shows in the values
                            ([Group([AddsToItsSources("fluid", ["solid"]),
-                                    E.SumWA("solid", ["fluid"])])], False),
-                           ([Group([ReadsItsOwnSum("fluid", ["fluid"])])], False)):
+                                    E.SumWA("solid", ["fluid"])])], False)):
         src = source(groups, dim=2, openmp=openmp)
         index = int(re.findall(r"cdef void _nb_(\d+)\(", src)[0])  # the fluid's pass
         assert f"cdef void _nb_{index}(long d_idx, double t, double dt," in src
         assert "floor(" in neighbour_method(src, index)
         assert ("_nb_" + str(index) + "(d_idx, cx, cy, cz") not in src
+    # A loop that reads its own array's sum the pass writes (s_sa) no longer
+    # reaches the writer: the plan refuses it (psph.codegen.group_order)
+    with pytest.raises(CodeGenerationError, match="reads s_sa"):
+        source([Group([ReadsItsOwnSum("fluid", ["fluid"])])], dim=2)
 
 
 @pytest.mark.parametrize("openmp", [False, True])
