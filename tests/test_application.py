@@ -1003,6 +1003,8 @@ def test_ctrl_c_outside_the_time_loop_says_where_it_was(where, said, caplog, mon
     from psph.solver.application import _report_interrupt
 
     monkeypatch.setattr(sys, "excepthook", sys.excepthook)  # (serially it is replaced)
+    # (an earlier test's run turns propagation off; caplog listens at the root)
+    monkeypatch.setattr(logging.getLogger("psph"), "propagate", True)
     namespace = {}
     exec(f"def {where}():\n    raise KeyboardInterrupt\n", namespace)
 
@@ -1013,4 +1015,5 @@ def test_ctrl_c_outside_the_time_loop_says_where_it_was(where, said, caplog, mon
         (setup if where == "post_process" else namespace[where])()
     with caplog.at_level("ERROR", logger="psph"):
         _report_interrupt(exc.value)
-    assert caplog.messages == [f"psph: interrupted (Ctrl-C) {said}"]
+    # (pytest 9 listens at the "psph" logger itself too, pytest 8 at the root only)
+    assert set(caplog.messages) == {f"psph: interrupted (Ctrl-C) {said}"}
