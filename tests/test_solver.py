@@ -391,3 +391,22 @@ def test_a_run_reduces_over_its_own_ranks_whatever_another_run_installed(tmp_pat
         assert reduce_array._parallel_reducer is other_runs_reducer
     finally:
         reduce_array.set_parallel_reducer(None)
+
+
+def test_the_first_steps_pass_seconds_hold_no_earlier_evaluation(tmp_path):
+    # The balancer is handed each step's compiled-pass seconds; the initial
+    # evaluation's (and anything before solve) fell into step 1's.
+    solver, _ = make_solver(tmp_path, max_steps=2)
+    ae = solver._ae
+    seen = []
+    handed = solver.load_balancer.after_step
+
+    def after_step(passes, busy):
+        seen.append(sum(passes.values()))
+        return handed(passes, busy)
+
+    solver.load_balancer.after_step = after_step
+    for name in ae.pass_seconds:
+        ae.pass_seconds[name] = 100.0
+    solver.solve()
+    assert len(seen) == 2 and 0.0 < max(seen) < 100.0

@@ -41,8 +41,12 @@ def test_the_cost_models_time_is_no_part_of_any_step(tmp_path, monkeypatch):
 
     costs = Solver._particle_costs
 
+    # longer than any step of this scene can take on a loaded machine: a
+    # step that held the model's time would show it
+    pause = 0.5
+
     def slow(self):
-        time.sleep(0.05)
+        time.sleep(pause)
         return costs(self)
 
     monkeypatch.setattr(Solver, "_particle_costs", slow)
@@ -53,5 +57,5 @@ def test_the_cost_models_time_is_no_part_of_any_step(tmp_path, monkeypatch):
     (rank,) = record["ranks"]
     steps = trace_steps.per_step(rank)
     assert len(record["ranks"][0]["model"]) == 3  # before steps 1, 5 and after 8
-    assert rank["model_seconds"] >= 0.15
-    assert steps["wall"].max() < 0.05 and steps["cpu"].max() < 0.05
+    assert rank["model_seconds"] >= 3 * pause
+    assert steps["wall"].max() < pause and steps["cpu"].max() < pause

@@ -830,6 +830,9 @@ class Solver:
         start = time.perf_counter()
         nsteps = 0
         ae = self._ae
+        # the initial evaluation's passes (and any run between solves) are
+        # no step's: the balancer's first step would have counted them
+        ae.take_pass_seconds()
         comm = self.comm
         while not self._done():
             for cb in self.pre_step_callbacks:
