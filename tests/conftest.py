@@ -95,3 +95,13 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
             previous = json.loads(Path(out).read_text()) if Path(out).exists() else {}
             previous.update({m: round(t, 1) for m, t in _times.items()})
             Path(out).write_text(json.dumps(dict(sorted(previous.items())), indent=1) + "\n")
+
+
+@pytest.fixture(autouse=True)
+def _psph_log_reaches_the_capture(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A run turns the ``psph`` logger's propagation off (its own handlers
+    print its records); pytest 8 (the last for Python 3.9) captures at the
+    root logger only, so a later test's ``caplog`` saw nothing of psph's
+    messages. Every test starts with propagation on."""
+    import logging
+    monkeypatch.setattr(logging.getLogger("psph"), "propagate", True)

@@ -199,8 +199,9 @@ def test_the_checks_find_each_construct(tmp_path):
         "        case 1:\n"
         "            pass\n")
     (syntax,) = later_constructs("x.py", str(tmp_path))
-    assert re.fullmatch(r"x\.py:1[1-3]: syntax of a later Python: Pattern matching is only "
-                        r"supported in Python 3\.10 and greater", syntax)
+    # (Python 3.10+ names the feature; 3.9's own parser knows no match)
+    assert re.fullmatch(r"x\.py:1[1-3]: syntax of a later Python: (Pattern matching is only "
+                        r"supported in Python 3\.10 and greater|invalid syntax)", syntax)
     bad.write_text(bad.read_text().rsplit("    match", 1)[0] + "    pass\n")
     found = "\n".join(later_constructs("x.py", str(tmp_path)))
     for expected in ("x.py:2: 'A | B' of types outside an annotation",
