@@ -36,7 +36,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import os
@@ -49,6 +48,9 @@ import tempfile
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLE = os.path.join(ROOT, "examples", "dam_break.py")
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from bench_parallel_interleaved import load_dam_break, split_example_args  # noqa: E402
 
 
 def read_info(out: str) -> dict:
@@ -131,10 +133,7 @@ def worker(dx: float, steps: int, out: str, syncs: int, block: int, extra: list[
     if world.size != 2:
         raise SystemExit(f"bench_machine_limit --worker: needs 2 ranks, has {world.size}")
     solo = world.split(world.rank)
-    spec = importlib.util.spec_from_file_location("dam_break_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, os.path.dirname(EXAMPLE))
-    spec.loader.exec_module(module)
+    module = load_dam_break()
     schedule = Schedule(world, block, syncs)
 
     class LockstepDamBreak(module.DamBreak2D):
@@ -198,11 +197,7 @@ def run_psph(dx: float, steps: int, nprocs: int | None, extra: list[str]) -> flo
 
 
 def main() -> None:
-    argv = sys.argv[1:]
-    extra: list[str] = []
-    if "--" in argv:
-        k = argv.index("--")
-        argv, extra = argv[:k], argv[k + 1:]
+    argv, extra = split_example_args(sys.argv[1:])
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--dx", type=float, default=0.01,
                         help="the goal's resolution; the pair runs dx*sqrt(2) per rank")

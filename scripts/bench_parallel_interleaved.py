@@ -58,6 +58,23 @@ EXAMPLE = os.path.join(ROOT, "examples", "dam_break.py")
 sys.path.insert(0, ROOT)
 
 
+def split_example_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """The script's own arguments, and the example's (after ``--``)."""
+    if "--" not in argv:
+        return argv, []
+    k = argv.index("--")
+    return argv[:k], argv[k + 1:]
+
+
+def load_dam_break():
+    """examples/dam_break.py as a module (its scene class, not its run)."""
+    spec = importlib.util.spec_from_file_location("dam_break_example", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, os.path.dirname(EXAMPLE))
+    spec.loader.exec_module(module)
+    return module
+
+
 def example_argv(dx: float, out: str, extra: list[str]) -> list[str]:
     return ["-d", out, "-q", "--no-plot", "--dx", repr(dx), "--disable-output", *extra]
 
@@ -95,10 +112,7 @@ def worker(dx: float, cycles: int, block: int, out: str, extra: list[str],
         raise SystemExit(f"bench_parallel_interleaved --worker: needs 2 ranks, has {world.size}")
     other = 1 - world.rank
     solo = world.split(world.rank)
-    spec = importlib.util.spec_from_file_location("dam_break_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, os.path.dirname(EXAMPLE))
-    spec.loader.exec_module(module)
+    module = load_dam_break()
 
     def timed(clock: StepClock, synced: dict | None = None):
         class Timed(module.DamBreak2D):
@@ -215,11 +229,7 @@ def analyse(records: list[dict]) -> dict:
 
 
 def main() -> None:
-    argv = sys.argv[1:]
-    extra: list[str] = []
-    if "--" in argv:
-        k = argv.index("--")
-        argv, extra = argv[:k], argv[k + 1:]
+    argv, extra = split_example_args(sys.argv[1:])
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--dx", type=float, default=0.01)
     parser.add_argument("--cycles", type=int, default=15)
