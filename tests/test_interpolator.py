@@ -71,20 +71,17 @@ def test_periodic_domain_points_on_the_boundary(method):
     np.testing.assert_allclose(u1, u0, atol=1e-12)
 
 
-def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path):
-    """A user's Interpolator over a periodic run's arrays (a tool after each
-    step) reads the kept periodic ghosts: they must be those of now, with
-    every property (the run keeps on them only what its equations read, and
-    refreshes them when it next needs them). Near the faces it gives what
-    the same interpolation over the real particles alone, with fresh
-    ghosts, gives."""
+#: five points near a face of the periodic shear wave's box
+POINTS = dict(x=np.full(5, 0.01), y=np.linspace(0.1, 0.9, 5))
+
+
+def sampling_shear(sample):
+    """The periodic shear wave with a tool that keeps an Interpolator over
+    its fluid at :data:`POINTS` (made at the first step, updated after) and
+    calls ``sample(fluid, interpolator)`` after every step."""
     from periodic_app import PeriodicShear
 
-    from psph.base.nnps import DomainManager
     from psph.solver.tools import Tool
-
-    points = dict(x=np.full(5, 0.01), y=np.linspace(0.1, 0.9, 5))
-    got, want = [], []
 
     class Sample(Tool):
         def __init__(self, app):
@@ -94,19 +91,39 @@ def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path):
         def post_step(self, solver):
             fluid = self.app.particles[0]
             if self.interp is None:
-                self.interp = Interpolator([fluid], **points)
+                self.interp = Interpolator([fluid], **POINTS)
             else:
                 self.interp.update()
-            got.append([self.interp.interpolate(p) for p in ("au", "u", "p")])
-            real = fluid.extract_particles(np.arange(fluid.num_real_particles))
-            fresh = Interpolator([real], **points, domain_manager=DomainManager(
-                xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0, periodic_in_x=True,
-                periodic_in_y=True))
-            want.append([fresh.interpolate(p) for p in ("au", "u", "p")])
+            sample(fluid, self.interp)
 
     class Sampled(PeriodicShear):
         def create_tools(self):
             return [Sample(self)]
+
+    return Sampled
+
+
+def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path):
+    """A user's Interpolator over a periodic run's arrays (a tool after each
+    step) reads the kept periodic ghosts: they must be those of now, with
+    every property (the run keeps on them only what its equations read, and
+    refreshes them when it next needs them). Near the faces it gives what
+    the same interpolation over the real particles alone, with fresh
+    ghosts, gives."""
+
+    from psph.base.nnps import DomainManager
+
+    got, want = [], []
+
+    def sample(fluid, interp):
+        got.append([interp.interpolate(p) for p in ("au", "u", "p")])
+        real = fluid.extract_particles(np.arange(fluid.num_real_particles))
+        fresh = Interpolator([real], **POINTS, domain_manager=DomainManager(
+            xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0, periodic_in_x=True,
+            periodic_in_y=True))
+        want.append([fresh.interpolate(p) for p in ("au", "u", "p")])
+
+    Sampled = sampling_shear(sample)
 
     Sampled(fname="sampled").run(["--nx", "12", "--max-steps", "3", "--disable-output",
                                   "-q", "--no-progress", "-d", str(tmp_path)])
@@ -124,32 +141,13 @@ def test_an_interpolator_over_one_ranks_part_of_a_run_warns(tmp_path_factory):
     step) gives values that differ from a serial run's near the ranks'
     boundaries (this scene, five points near a face, |u| <= 0.54: u off by up
     to 0.06 on 2 ranks, 0.85 on 3). It says so, once, instead of silently."""
-    from periodic_app import PeriodicShear
 
     from psph.parallel.communicator import get_communicator
-    from psph.solver.tools import Tool
     from psph.tools.interpolator import RankPartInterpolationWarning
 
     comm = get_communicator()
-    points = dict(x=np.full(5, 0.01), y=np.linspace(0.1, 0.9, 5))
     got = []
-
-    class Sample(Tool):
-        def __init__(self, app):
-            self.app = app
-            self.interp = None
-
-        def post_step(self, solver):
-            fluid = self.app.particles[0]
-            if self.interp is None:
-                self.interp = Interpolator([fluid], **points)
-            else:
-                self.interp.update()
-            got.append(self.interp.interpolate("u"))
-
-    class Sampled(PeriodicShear):
-        def create_tools(self):
-            return [Sample(self)]
+    Sampled = sampling_shear(lambda fluid, interp: got.append(interp.interpolate("u")))
 
     out = comm.bcast(str(tmp_path_factory.mktemp("interp")) if comm.rank == 0 else None)
     with pytest.warns(RankPartInterpolationWarning, match="'fluid' is this rank's part of a "
