@@ -825,6 +825,114 @@ def test_ctrl_c_ends_a_serial_run_with_one_line_and_no_traceback(tmp_path, where
         assert f"the last complete output file is {last}" in said
 
 
+_TERMINATED_SCRIPT = """
+import os, signal, sys
+sys.path.insert(0, {tests!r})
+from periodic_app import PeriodicShear
+from psph.solver.tools import Tool
+
+class Kill(Tool):
+    def pre_step(self, solver):
+        if solver.count == 2:
+            os.kill(os.getpid(), signal.SIGTERM)  # as kill, a batch system's time limit
+
+class App(PeriodicShear):
+    def create_tools(self):
+        return [Kill()]
+
+App(fname="periodic").run(sys.argv[1:])
+print("not reached")
+"""
+
+
+def test_sigterm_ends_a_serial_run_saying_where_it_stopped(tmp_path):
+    """SIGTERM (kill, a batch system's time limit) ended the process at once
+    with nothing said: not where it was, nor which output file is complete.
+    Now it ends the run as Ctrl-C does, with status 143 (128 + SIGTERM)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "terminated.py"
+    script.write_text(_TERMINATED_SCRIPT.format(tests=os.path.dirname(__file__)))
+    run = subprocess.run([sys.executable, str(script), *BASE[:-4], "--max-steps", "5",
+                          "--pfreq", "1", "-d", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=300)
+    said = run.stdout + run.stderr
+    assert run.returncode == 143, said
+    assert "Traceback" not in said and "not reached" not in said
+    last = tmp_path / "out" / "periodic_2.hdf5"
+    assert ("psph: terminated (SIGTERM) at iteration 2, t = " in said
+            and f"; the last complete output file is {last} (continue with --restart "
+            f"{last})" in said), said
+    assert get_files(str(tmp_path / "out"), "periodic")[-1] == str(last)
+
+
+class _SigtermAtStep2(Tool):
+    def pre_step(self, solver):
+        if solver.count == 2:
+            import signal
+            signal.raise_signal(signal.SIGTERM)
+
+
+class _OwnSigterm(PeriodicShear):
+    def create_tools(self):
+        return [_SigtermAtStep2()]
+
+
+def test_a_sigterm_handler_of_the_users_own_is_kept(tmp_path):
+    """psph handles SIGTERM only where nobody else does: a script's own
+    handler gets the signal and the run goes on to its end."""
+    import signal
+
+    got = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
+    try:
+        app = _OwnSigterm(fname="periodic")
+        app.run(BASE[:-4] + ["--max-steps", "4", "--pfreq", "2", "-d", str(tmp_path)])
+        assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert got == [signal.SIGTERM] and app.solver.iteration == 4
+
+
+_STUCK_SCRIPT = """
+import os, signal, sys, threading, time
+from psph.solver import application
+with application._backstop_after_sigterm(0.5):
+    pass  # no SIGTERM: the watcher leaves with the block
+time.sleep(0.2)
+assert not [t for t in threading.enumerate() if t.name == "psph-sigterm-backstop"]
+assert signal.set_wakeup_fd(-1) == -1
+# a handler that never acts, as a main thread blocked in an MPI call or in
+# compiled code never runs Python's handler
+signal.signal(signal.SIGTERM, lambda signum, frame: None)
+with application._backstop_after_sigterm(0.5):
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(60)
+print("not reached")
+"""
+
+
+def test_sigterm_ends_a_process_whose_main_thread_never_acts_on_it(tmp_path):
+    """With psph's handler, SIGTERM acts only when the main thread runs
+    Python code; one blocked for good would have kept a process that SIGTERM
+    ended before. A watcher thread ends it after the grace time."""
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "stuck.py"
+    script.write_text(_STUCK_SCRIPT)
+    t0 = time.monotonic()
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 143, run.stdout + run.stderr
+    assert time.monotonic() - t0 < 50
+    assert "not reached" not in run.stdout
+    assert " got SIGTERM and its run has not ended within 0.5 s" in run.stderr, run.stderr
+    assert "the process ends now" in run.stderr
+
+
 class _PySPHConfigured(PeriodicShear):
     """Configures its solver with PySPH's setters, as a ported script does."""
 

@@ -158,3 +158,55 @@ def test_a_ctrl_c_is_one_line_without_a_traceback():
     except KeyboardInterrupt as exc:
         msg = failure_message(comm, type(exc), exc, exc.__traceback__)
     assert msg == "psph: rank 0 of 1 was interrupted (Ctrl-C, SIGINT); the whole job ends"
+
+
+def test_a_sigterm_is_one_line_without_a_traceback():
+    from psph.solver.application import Terminated
+    comm = SerialCommunicator()
+    try:
+        raise Terminated
+    except KeyboardInterrupt as exc:
+        msg = failure_message(comm, type(exc), exc, exc.__traceback__)
+    assert msg == "psph: rank 0 of 1 was terminated (SIGTERM); the whole job ends"
+
+
+#: rank 1 gets SIGTERM at step 2 (as from kill, or mpiexec passing it on)
+SIGTERM_ON_RANK_1 = """
+    import os, signal, sys
+    sys.path.insert(0, {tests!r})
+    from periodic_app import PeriodicShear
+    from psph.solver.tools import Tool
+
+    class Kill(Tool):
+        def __init__(self, rank):
+            self.rank = rank
+
+        def pre_step(self, solver):
+            if solver.count == 2 and self.rank == 1:
+                os.kill(os.getpid(), signal.SIGTERM)
+
+    class App(PeriodicShear):
+        def create_tools(self):
+            return [Kill(self.comm.rank)]
+
+    App(fname="periodic").run(["--nx", "8", "-q", "--no-progress", "--max-steps", "6",
+                               "--pfreq", "1", "-d", "out"])
+    print("not reached", flush=True)
+"""
+
+
+def test_sigterm_on_one_rank_ends_the_job_saying_where_it_stopped(tmp_path):
+    """SIGTERM ended a rank at once: the launcher said only "Terminated
+    (signal 15)". Now the rank says where the run stopped and which output
+    file is the last complete one, and ends the job."""
+    script = tmp_path / "terminated.py"
+    script.write_text(textwrap.dedent(SIGTERM_ON_RANK_1).format(
+        tests=os.path.join(ROOT, "tests")))
+    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    text = out.stdout + out.stderr
+    assert out.returncode != 0, text
+    assert "psph: rank 1 of 2 was terminated (SIGTERM); the whole job ends" in text, text
+    assert ("psph: terminated (SIGTERM) at iteration 2, t = " in text
+            and "the last complete output file is out/periodic_2.hdf5" in text), text
+    assert "Traceback" not in text and "not reached" not in text, text

@@ -39,8 +39,10 @@ def failure_message(comm: Communicator, exc_type: type[BaseException],
     """The text printed for an exception: the psph line, then the traceback
     (none for Ctrl-C, whose traceback only says where the rank was)."""
     if issubclass(exc_type, KeyboardInterrupt):
-        return (f"psph: rank {comm.rank} of {comm.size} was interrupted (Ctrl-C, "
-                "SIGINT); the whole job ends")
+        # (psph's Terminated: SIGTERM, which the time loop turns into one)
+        how = "terminated (SIGTERM)" if getattr(exc, "psph_how", "").startswith(
+            "terminated") else "interrupted (Ctrl-C, SIGINT)"
+        return f"psph: rank {comm.rank} of {comm.size} was {how}; the whole job ends"
     head = f"psph: rank {comm.rank} of {comm.size} failed: {exc_type.__name__}: {exc}"
     body = "".join(traceback.format_exception(exc_type, exc, tb))
     return f"{head}\n{body}"

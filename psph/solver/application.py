@@ -269,8 +269,28 @@ def _end_job_on_exit(method: F) -> F:
                 return method(*args, **kwargs)
         except KeyboardInterrupt as exc:
             _report_interrupt(exc)
+            if isinstance(exc, Terminated) and not get_communicator().is_parallel:
+                # (under MPI the rank's hook ends the job with its own line)
+                raise SystemExit(128 + signal.SIGTERM) from None
             raise
     return wrapper  # type: ignore[return-value]
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM during the time loop (a batch system's time limit, ``kill``,
+    ``mpiexec`` passing on its own SIGTERM) ends the run as Ctrl-C does: the
+    run says at which iteration it stopped and which output file is the
+    last complete one, instead of vanishing mid-step with nothing said. A
+    serial run then exits with status 143 (128 + SIGTERM); under MPI the
+    rank ends the whole job."""
+
+    #: how psph's messages name the interruption
+    psph_how = "terminated (SIGTERM)"
+
+
+def _how(exc: BaseException) -> str:
+    """``interrupted (Ctrl-C)`` or ``terminated (SIGTERM)``."""
+    return getattr(exc, "psph_how", "interrupted (Ctrl-C)")
 
 
 class _LogFileFormatter(logging.Formatter):
@@ -308,7 +328,7 @@ def _report_interrupt(exc: KeyboardInterrupt) -> None:
         else:
             what = ("after the last step, while finishing the run; its output files are "
                     "complete")
-        logger.error("psph: interrupted (Ctrl-C) %s", what)
+        logger.error("psph: %s %s", _how(exc), what)
         exc.psph_reported = True  # type: ignore[attr-defined]
     if get_communicator().is_parallel:
         return
@@ -349,30 +369,98 @@ def _interrupt_between_steps(solver: Solver) -> Iterator[None]:
     ``__del__`` runs (h5py's objects have them) is printed as "Exception
     ignored" and the run went on. The handler notes the signal, and the
     solver raises KeyboardInterrupt before its next step if it was dropped.
-    Only in the main thread and where SIGINT has Python's own handler."""
-    if threading.current_thread() is not threading.main_thread() or \
-            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+    SIGTERM, where nobody has set a handler for it, stops the run the same
+    way with :class:`Terminated` (by default it ended the process at once,
+    with no word of where the run was). Only in the main thread, and SIGINT
+    only where it has Python's own handler."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    handled = []
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        handled.append(signal.SIGINT)
+    if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        handled.append(signal.SIGTERM)
+    if not handled:
         yield
         return
     caught: list[int] = []
 
+    def interruption(signum: int) -> KeyboardInterrupt:
+        return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
     def handler(signum: int, frame: Any) -> None:
         caught.append(signum)
-        raise KeyboardInterrupt
+        raise interruption(signum)
 
     def raise_if_caught(solver: Any) -> None:
         if caught:
-            raise KeyboardInterrupt
+            raise interruption(caught[0])
 
     raise_if_caught.psph_reads_only = True  # type: ignore[attr-defined]
 
-    signal.signal(signal.SIGINT, handler)
+    previous = {signum: signal.signal(signum, handler) for signum in handled}
     solver.pre_step_callbacks.insert(0, raise_if_caught)
+    try:
+        with _backstop_after_sigterm() if signal.SIGTERM in handled else \
+                contextlib.nullcontext():
+            yield
+    finally:
+        for signum, was in previous.items():
+            signal.signal(signum, was)
+        solver.pre_step_callbacks.remove(raise_if_caught)
+
+
+#: seconds a process has after SIGTERM to end its run itself (it takes
+#: milliseconds) before :func:`_backstop_after_sigterm` ends it
+SIGTERM_GRACE = 30.0
+
+
+@contextlib.contextmanager
+def _backstop_after_sigterm(grace: float | None = None) -> Iterator[None]:
+    """Python runs a signal's handler only when the main thread runs Python
+    code: a main thread blocked for good (an MPI call whose partner never
+    comes, an endless loop in compiled code) would ignore the SIGTERM that
+    used to end the process. A thread woken by the signal (through the
+    :func:`signal.set_wakeup_fd` pipe) ends the process with status 143 if
+    it still runs ``grace`` seconds later. Nothing is done where the wakeup
+    descriptor is someone else's (an event loop's). Main thread only."""
+    grace = SIGTERM_GRACE if grace is None else grace
+    read_end, write_end = os.pipe()
+    os.set_blocking(write_end, False)
+    old = signal.set_wakeup_fd(write_end, warn_on_full_buffer=False)
+    if old != -1:
+        signal.set_wakeup_fd(old)
+        os.close(read_end)
+        os.close(write_end)
+        yield
+        return
+
+    def watch() -> None:
+        try:
+            while True:
+                try:
+                    data = os.read(read_end, 64)
+                except OSError:
+                    return
+                if not data:
+                    return  # the block ended without SIGTERM
+                if signal.SIGTERM in data:
+                    break
+        finally:
+            os.close(read_end)
+        time.sleep(grace)
+        os.write(2, (f"psph: process {os.getpid()} got SIGTERM and its run has not ended "
+                     f"within {grace:g} s (its main thread is blocked in an MPI call or "
+                     "compiled code); the process ends now\n").encode())
+        os._exit(128 + signal.SIGTERM)
+
+    threading.Thread(target=watch, name="psph-sigterm-backstop", daemon=True).start()
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        solver.pre_step_callbacks.remove(raise_if_caught)
+        signal.set_wakeup_fd(-1)
+        os.close(write_end)
 
 
 def peak_rss_mib() -> float:
@@ -1406,8 +1494,8 @@ class Application:
                 solver.solve()
         except KeyboardInterrupt as exc:
             last = solver.last_output
-            logger.error("psph: interrupted (Ctrl-C) at iteration %d, t = %.6g; %s",
-                         solver.iteration, solver.t,
+            logger.error("psph: %s at iteration %d, t = %.6g; %s",
+                         _how(exc), solver.iteration, solver.t,
                          f"the last complete output file is {last} (continue with "
                          f"--restart {last})" if last else "no output file was written")
             exc.psph_reported = True  # type: ignore[attr-defined]
