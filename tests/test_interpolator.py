@@ -75,10 +75,11 @@ def test_periodic_domain_points_on_the_boundary(method):
 POINTS = dict(x=np.full(5, 0.01), y=np.linspace(0.1, 0.9, 5))
 
 
-def sampling_shear(sample):
+def sampling_shear(sample, **options):
     """The periodic shear wave with a tool that keeps an Interpolator over
-    its fluid at :data:`POINTS` (made at the first step, updated after) and
-    calls ``sample(fluid, interpolator)`` after every step."""
+    its fluid at :data:`POINTS` (made at the first step, with ``options``,
+    updated after) and calls ``sample(fluid, interpolator)`` after every
+    step."""
     from periodic_app import PeriodicShear
 
     from psph.solver.tools import Tool
@@ -91,7 +92,7 @@ def sampling_shear(sample):
         def post_step(self, solver):
             fluid = self.app.particles[0]
             if self.interp is None:
-                self.interp = Interpolator([fluid], **POINTS)
+                self.interp = Interpolator([fluid], **POINTS, **options)
             else:
                 self.interp.update()
             sample(fluid, self.interp)
@@ -134,20 +135,137 @@ def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path):
                                        err_msg=f"{name} after step {step + 1}")
 
 
+def whole_copy(comm, pa):
+    """Every rank's own particles of ``pa`` in one array, on every rank (a
+    serial run's arrays, for the reference)."""
+    n = pa.num_real_particles
+    parts = comm.allgather({p: np.array(a[:n * pa.stride[p]])
+                            for p, a in pa.properties.items()})
+    whole = pa.empty_clone()
+    whole.add_particles(**{p: np.concatenate([q[p] for q in parts]).reshape(-1, pa.stride[p])
+                           for p in parts[0]})
+    return whole
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("method", ["shepard", "order1"])
+def test_an_interpolator_over_a_parallel_runs_arrays_equals_serial(tmp_path_factory, method):
+    """On several ranks each rank's arrays hold its own particles and the
+    halo copies of the run's kernel (one radius of the cubic spline deep,
+    2 h, where the Gaussian reaches 3 h). An Interpolator over them (a tool
+    after each step, every rank) interpolates over the whole run: each rank
+    gets every point's value as a serial interpolation over all the run's
+    particles gives it, near the ranks' and the periodic faces too. Before,
+    each rank interpolated over its part: this scene's u was off by up to
+    0.06 on 2 ranks and 0.85 on 3."""
+    from psph.base.nnps import DomainManager
+    from psph.parallel.communicator import get_communicator
+
+    comm = get_communicator()
+    got, want = [], []
+
+    def sample(fluid, interp):
+        got.append([interp.interpolate(p) for p in ("au", "u", "p")])
+        serial = Interpolator([whole_copy(comm, fluid)], **POINTS, method=method,
+                              domain_manager=DomainManager(
+                                  xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0,
+                                  periodic_in_x=True, periodic_in_y=True))
+        want.append([serial.interpolate(p) for p in ("au", "u", "p")])
+
+    Sampled = sampling_shear(sample, method=method)
+    out = comm.bcast(str(tmp_path_factory.mktemp("interp")) if comm.rank == 0 else None)
+    Sampled(fname="sampled").run(["--nx", "12", "--max-steps", "3", "--disable-output",
+                                  "-q", "--no-progress", "-d", out])
+    assert len(got) == 3
+    for step, (g, w) in enumerate(zip(got, want)):
+        for name, a, b in zip(("au", "u", "p"), g, w):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(),
+                                       err_msg=f"{name} after step {step + 1}")
+    assert np.abs(got[-1][1]).max() > 0.1  # (a flow, not zeros everywhere)
+
+
+def two_arrays(seed=3):
+    """A fluid block and a wall below it, jittered, with fields that vary
+    (the same on every rank)."""
+    rng = np.random.default_rng(seed)
+    x, y = (a.ravel() for a in np.mgrid[0:1:30j, 0:0.6:18j])
+    x = x + rng.uniform(-0.005, 0.005, x.size)
+    fluid = get_particle_array(name="fluid", x=x, y=y, h=0.045, m=0.0012,
+                               rho=1.0 + 0.1 * rng.random(x.size), p=np.sin(3 * x) + y,
+                               u=np.cos(2 * y) * x)
+    wx, wy = (a.ravel() for a in np.mgrid[0:1:30j, -0.1:-0.03:3j])
+    wall = get_particle_array(name="wall", x=wx, y=wy, h=0.05, m=0.0013, rho=1.05,
+                              p=0.5 + wx, u=np.zeros_like(wx))
+    return fluid, wall
+
+
+@pytest.mark.mpi
+def test_every_method_over_distributed_arrays_equals_serial():
+    """Arrays spread over the ranks by a ParallelManager (the run's kernel
+    radius 2 h: halos shallower than the Gaussian's 3 h), two sources, the
+    default grid and points near the ranks' boundaries: every method and
+    user equations give every rank what a serial interpolation over the
+    whole arrays gives, to round-off. Ranks that ask for different points
+    all get a ValueError (none waits)."""
+    from psph.parallel.communicator import get_communicator
+    from psph.parallel.manager import ParallelManager
+
+    comm = get_communicator()
+    serial_arrays = two_arrays()
+    parts = list(two_arrays())
+    if comm.rank:
+        for pa in parts:
+            pa.remove_particles(np.arange(pa.get_number_of_particles()))
+    pm = ParallelManager(parts, dim=2, radius_scale=2.0, comm=comm)
+    pm.distribute()
+    assert comm.allreduce(int(parts[0].num_real_particles < 540), "sum") == comm.size
+    rng = np.random.default_rng(8)
+    points = dict(x=rng.uniform(-0.05, 1.05, 60), y=rng.uniform(-0.12, 0.65, 60))
+
+    def both(**options):
+        return (Interpolator(serial_arrays, **options), Interpolator(parts, **options))
+
+    for method in Interpolator.METHODS:
+        serial, parallel = both(**points, method=method)
+        for prop in ("p", "u", "rho"):
+            for comp in range(3 if method == "order1" else 1):
+                a = parallel.interpolate(prop, comp)
+                b = serial.interpolate(prop, comp)
+                np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(),
+                                           err_msg=f"{method} {prop} {comp}")
+                assert np.abs(b).max() > 0.1
+    serial, parallel = both(num_points=900)
+    assert parallel.x.shape == serial.x.shape
+    np.testing.assert_array_equal(parallel.x, serial.x)
+    np.testing.assert_allclose(parallel.interpolate("p"), serial.interpolate("p"),
+                               rtol=1e-12, atol=1e-12)
+    from psph.tools.interpolator import InterpolateSPH
+    custom = dict(**points, equations=[InterpolateSPH("interpolate", ["fluid", "wall"])])
+    serial, parallel = both(**custom)
+    np.testing.assert_allclose(parallel.interpolate("p"), serial.interpolate("p"),
+                               rtol=1e-12, atol=1e-12)
+    # the points differ on one rank: every rank says so
+    odd = Interpolator(parts, x=points["x"] + (comm.rank == comm.size - 1),
+                       y=points["y"])
+    with pytest.raises(ValueError, match=f"rank 0 and rank {comm.size - 1} differ in the "
+                                         "points' checksum"):
+        odd.interpolate("p")
+
+
 @pytest.mark.mpi
 def test_an_interpolator_over_one_ranks_part_of_a_run_warns(tmp_path_factory):
-    """On several ranks each rank's arrays hold its own particles and the
-    halo copies of the run's kernel: an Interpolator there (a tool after each
-    step) gives values that differ from a serial run's near the ranks'
-    boundaries (this scene, five points near a face, |u| <= 0.54: u off by up
-    to 0.06 on 2 ranks, 0.85 on 3). It says so, once, instead of silently."""
+    """With ``collective=False`` an Interpolator keeps to this rank's arrays
+    as they are (own particles and the halo copies of the run's kernel):
+    values near other ranks' particles differ from a serial run's. It says
+    so, once, instead of silently."""
 
     from psph.parallel.communicator import get_communicator
     from psph.tools.interpolator import RankPartInterpolationWarning
 
     comm = get_communicator()
     got = []
-    Sampled = sampling_shear(lambda fluid, interp: got.append(interp.interpolate("u")))
+    Sampled = sampling_shear(lambda fluid, interp: got.append(interp.interpolate("u")),
+                             collective=False)
 
     out = comm.bcast(str(tmp_path_factory.mktemp("interp")) if comm.rank == 0 else None)
     with pytest.warns(RankPartInterpolationWarning, match="'fluid' is this rank's part of a "
@@ -156,3 +274,45 @@ def test_an_interpolator_over_one_ranks_part_of_a_run_warns(tmp_path_factory):
                                       "-q", "--no-progress", "-d", out])
     assert len([w for w in caught if w.category is RankPartInterpolationWarning]) == 1
     assert len(got) == 2
+
+
+#: rank 0 interpolates over a two-rank run's arrays, rank 1 does not (it ends)
+ONE_RANK_CALLS = """
+    import numpy as np
+    from psph.base.utils import get_particle_array
+    from psph.parallel.communicator import get_communicator
+    from psph.parallel.manager import ParallelManager
+    from psph.tools.interpolator import Interpolator
+
+    comm = get_communicator()
+    x = np.linspace(0.0, 1.0, 40) if comm.rank == 0 else np.zeros(0)
+    fluid = get_particle_array(name="fluid", x=x, h=0.05, m=0.025, rho=1.0, p=x)
+    pm = ParallelManager([fluid], dim=1, comm=comm)
+    pm.distribute()
+    interp = Interpolator([fluid], x=np.linspace(0.1, 0.9, 5))
+    if comm.rank == 0:
+        interp.interpolate("p")
+        print("not reached", flush=True)
+"""
+
+
+def test_a_rank_that_does_not_interpolate_ends_the_job_not_a_hang(tmp_path):
+    """Interpolation over a run's arrays is collective: when one rank never
+    calls it, the others do not wait forever (the collective watchdog sees
+    the rank that ended and ends the job, naming it)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    from test_parallel_guard import clean_env
+
+    from psph.parallel.launcher import mpiexec_command
+
+    script = tmp_path / "one_rank.py"
+    script.write_text(textwrap.dedent(ONE_RANK_CALLS))
+    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    text = out.stdout + out.stderr
+    assert out.returncode != 0, text
+    assert "but rank 1 has exited" in out.stderr, text
+    assert "not reached" not in out.stdout, text

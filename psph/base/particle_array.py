@@ -20,6 +20,7 @@ Bookkeeping properties present on every array:
 
 from __future__ import annotations
 
+import weakref
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -307,7 +308,9 @@ class ParticleArray:
     def __getstate__(self) -> dict[str, Any]:
         # (a pickled view is a copy: the views kept by _set_count would no
         # longer be views of their buffers)
-        state = dict(self.__dict__)
+        # (the weak references to who keeps the array, its ghost maker and
+        # parallel manager, are not the copy's)
+        state = {k: v for k, v in self.__dict__.items() if not isinstance(v, weakref.ref)}
         state["_views"] = {}
         return state
 

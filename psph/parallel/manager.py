@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -38,6 +39,16 @@ from .periodic import periodicity, wrap_coordinate
 #: (a header to every rank: one exchange a step instead of an allreduce and an
 #: exchange); on more, it is an allreduce (see ParallelManager._keep_halos)
 FLAGS_WITH_REFRESH_MAX_RANKS = 8
+
+
+def manager_of(pa: ParticleArray) -> "ParallelManager | None":
+    """The :class:`ParallelManager` that keeps ``pa`` (its rank's part of a
+    run), or None for an array that is no part of a parallel run."""
+    ref = pa.__dict__.get("_parallel_manager")
+    pm = ref() if ref is not None else None
+    if pm is None or not any(p is pa for p in pm.particles):
+        return None
+    return pm
 
 
 def _has_repeats(values: np.ndarray) -> bool:
@@ -183,6 +194,9 @@ class ParallelManager:
                     desc = next(o[n] for o in offers if n in o)
                     self.particles.append(array_from_schema(desc))
         self.names = names
+        for pa in self.particles:
+            # (so that a reader of the arrays, an Interpolator, finds the run)
+            pa._parallel_manager = weakref.ref(self)
 
     def _make_gids_unique(self) -> None:
         """Offset the gids of each rank if ranks created overlapping ones."""

@@ -300,7 +300,8 @@ class SimpleRemesher(Tool):
         if self._interp is None:
             self._interp = Interpolator(self.solver.particles, x=self._points[0],
                                         y=self._points[1], z=self._points[2],
-                                        kernel=self.kernel, equations=self.equations)
+                                        kernel=self.kernel, equations=self.equations,
+                                        collective=False)
             if self.kernel is self.solver.kernel:
                 # the points are this rank's own particles' and the kernel the
                 # run's, whose reach the halo copies are built for: no warning

@@ -26,15 +26,41 @@ property of source particle :math:`j`:
 The interpolation points are a particle array ``interpolate`` with the
 largest ``h`` of the source arrays; the default kernel is PySPH's
 ``Gaussian``.
+
+Under MPI
+---------
+Arrays that are a rank's part of a parallel run (the run's arrays on each
+rank: its own particles and the halo copies its kernel needs) are
+interpolated over the whole run, as a serial run's would be. Each rank
+passes its part, and **every rank of the run makes the interpolator and
+calls** :meth:`~Interpolator.interpolate` **together, with the same points,
+property and method** (a tool's ``post_step`` does; so does code after
+``app.run()`` that every rank runs); every rank gets the whole answer, all
+points. The sums of ``'shepard'``, ``'sph'``, ``'splash'`` and
+``'splash_norm'`` are additive over the source particles: each rank sums
+its own particles' (and their periodic images') terms at every point, and
+one allreduce adds them up before the division. ``'order1'`` (whose source
+densities are sums over every neighbour) and user ``equations`` (which may
+do anything) are evaluated over the whole run's particles, gathered on
+every rank (memory for every particle on each rank). The values equal a
+serial interpolation over the same particles to round-off (the sums run in
+another order). Ranks that pass different points, properties or methods
+all get a ValueError naming the difference; a rank that does not call at
+all leaves the others waiting, until the collective watchdog
+(:mod:`psph.parallel.watchdog`) ends the job, naming where each rank is.
+``collective=False`` keeps to this rank's arrays as they are (with a
+:class:`RankPartInterpolationWarning`).
 """
 
 from __future__ import annotations
 
 import warnings
+import zlib
 from typing import Any, Sequence
 
 import numpy as np
 
+from ..base.domain_manager import DomainManager
 from ..base.kernels import Gaussian
 from ..base.particle_array import ParticleArray, Remote
 from ..base.utils import get_particle_array
@@ -49,8 +75,9 @@ __all__ = ["Interpolator", "RankPartInterpolationWarning", "InterpolateFunction"
 
 
 class RankPartInterpolationWarning(UserWarning):
-    """An :class:`Interpolator` over one rank's part of a parallel run's
-    arrays: its values near other ranks' particles are not a serial run's."""
+    """An :class:`Interpolator` with ``collective=False`` over one rank's
+    part of a parallel run's arrays: its values near other ranks' particles
+    are not a serial run's."""
 
 
 class InterpolateFunction(Equation):
@@ -68,6 +95,35 @@ class InterpolateFunction(Equation):
     def post_loop(self, d_idx, d_prop, d_number_density):
         if d_number_density[d_idx] > 1e-12:
             d_prop[d_idx] /= d_number_density[d_idx]
+
+
+class _ShepardSums(Equation):
+    r"""The two sums of :class:`InterpolateFunction` without its division:
+    :math:`\sum_j f_j W_{ij}` and :math:`\sum_j W_{ij}` (added over the
+    ranks of a parallel run before the division)."""
+
+    def initialize(self, d_idx, d_prop, d_number_density):
+        d_prop[d_idx] = 0.0
+        d_number_density[d_idx] = 0.0
+
+    def loop(self, d_idx, s_idx, s_temp_prop, d_prop, d_number_density, WIJ):
+        d_number_density[d_idx] += WIJ
+        d_prop[d_idx] += WIJ * s_temp_prop[s_idx]
+
+
+class _SplashNormSums(Equation):
+    r"""The two sums of :class:`SPLASHInterpolatePropertyNormalized` without
+    its division: :math:`\sum_j V_j f_j W(r_{ij}, h_j)` and
+    :math:`\sum_j V_j W(r_{ij}, h_j)`."""
+
+    def initialize(self, d_idx, d_unity, d_prop):
+        d_unity[d_idx] = 0.0
+        d_prop[d_idx] = 0.0
+
+    def loop(self, d_idx, s_idx, s_rho, s_m, s_temp_prop, WJ, d_unity, d_prop):
+        vw = s_m[s_idx] / s_rho[s_idx] * WJ
+        d_unity[d_idx] += vw
+        d_prop[d_idx] += vw * s_temp_prop[s_idx]
 
 
 class InterpolateSPH(Equation):
@@ -175,10 +231,9 @@ class SPHFirstOrderApproximation(_WithDim):
         d_p_sph[i4 + 3] += DWIJ[2] * vj
 
 
-def get_bounding_box(particle_arrays: Sequence[ParticleArray], tight: bool = False,
-                     stretch: float = 0.05) -> np.ndarray:
-    """``(xmin, xmax, ymin, ymax, zmin, zmax)`` of the particles, widened on
-    each side by ``stretch`` times the extent unless ``tight``."""
+def _extent(particle_arrays: Sequence[ParticleArray]) -> tuple[np.ndarray, np.ndarray]:
+    """The smallest and largest x, y, z of the (real) particles (inf and
+    -inf where there are none)."""
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     for pa in particle_arrays:
@@ -187,6 +242,18 @@ def get_bounding_box(particle_arrays: Sequence[ParticleArray], tight: bool = Fal
             if v.size:
                 lo[k] = min(lo[k], v.min())
                 hi[k] = max(hi[k], v.max())
+    return lo, hi
+
+
+def get_bounding_box(particle_arrays: Sequence[ParticleArray], tight: bool = False,
+                     stretch: float = 0.05) -> np.ndarray:
+    """``(xmin, xmax, ymin, ymax, zmin, zmax)`` of the particles, widened on
+    each side by ``stretch`` times the extent unless ``tight``."""
+    return _box(*_extent(particle_arrays), tight=tight, stretch=stretch)
+
+
+def _box(lo: np.ndarray, hi: np.ndarray, tight: bool = False,
+         stretch: float = 0.05) -> np.ndarray:
     if not np.all(np.isfinite(lo)):
         raise ValueError("get_bounding_box: the particle arrays have no particles")
     if not tight:
@@ -232,6 +299,13 @@ class Interpolator:
     method
         ``'shepard'``, ``'sph'``, ``'order1'``, ``'splash'`` or
         ``'splash_norm'`` (see the module docstring).
+    collective
+        For arrays that are a rank's part of a parallel run: interpolate
+        over the whole run (True, the default; every rank of the run makes
+        the interpolator and calls :meth:`interpolate` together, with the
+        same points; see the module docstring), or over this rank's arrays
+        as they are, its own particles and halo copies (False: not a serial
+        run's values near other ranks' particles).
     """
 
     METHODS = ["shepard", "sph", "order1", "splash", "splash_norm"]
@@ -239,12 +313,15 @@ class Interpolator:
     def __init__(self, particle_arrays: Sequence[ParticleArray], num_points: int = 125000,
                  kernel: Any = None, x: Any = None, y: Any = None, z: Any = None,
                  domain_manager: Any = None, equations: Any = None,
-                 method: str = "shepard") -> None:
+                 method: str = "shepard", collective: bool = True) -> None:
         if method not in self.METHODS:
             raise ValueError(f"Interpolator: unknown method {method!r} "
                              f"(one of {self.METHODS})")
+        self.collective = bool(collective)
+        #: the parallel run whose parts the arrays are (None: whole arrays)
+        self._run: Any = None
         self._set_particle_arrays(particle_arrays)
-        bounds = get_bounding_box(self.particle_arrays)
+        bounds = self._bounding_box()
         shape = get_nx_ny_nz(num_points, bounds)
         self.dim = 3 - list(shape).count(1)
         self.kernel = kernel if kernel is not None else Gaussian(dim=self.dim)
@@ -296,6 +373,8 @@ class Interpolator:
                              "method='order1'")
         if not 0 <= comp <= 3:
             raise ValueError("Interpolator.interpolate: comp must be 0, 1, 2 or 3")
+        if self._run is not None:
+            return self._interpolate_whole_run(prop, int(comp)).reshape(self.shape).squeeze()
         self._warn_if_one_ranks_part()
         for pa in self.particle_arrays:
             n = pa.get_number_of_particles()
@@ -310,15 +389,25 @@ class Interpolator:
         return result.reshape(self.shape).squeeze()
 
     def update(self, update_domain: bool = True) -> None:
-        """Call after the source particles moved."""
+        """Call after the source particles moved (over a parallel run's
+        parts: nothing to do, each call reads the particles as they are)."""
+        if self._run is not None:
+            return
         assert self.evaluator is not None and self.pa is not None
         self.evaluator.update_particle_arrays(self.particle_arrays + [self.pa])
 
     def update_particle_arrays(self, particle_arrays: Sequence[ParticleArray]) -> None:
         """Interpolate from new arrays (same names and properties), e.g. the
         arrays of the next output file."""
+        was = self._run
         self._set_particle_arrays(particle_arrays)
         assert self.pa is not None  # (set_domain or the points made it)
+        if self._run is not None or was is not None:
+            # parts of a run: the evaluator runs over copies made at each
+            # interpolation (see _interpolate_whole_run)
+            self.evaluator = None
+            if self._run is not None:
+                return
         arrays = self.particle_arrays + [self.pa]
         if self.evaluator is None:
             self.evaluator = SPHEvaluator(arrays, self._equations(), dim=self.kernel.dim,
@@ -327,10 +416,150 @@ class Interpolator:
         else:
             self.evaluator.update_particle_arrays(arrays)
 
+    # -- over a parallel run's parts -----------------------------------------------------
+    def _find_run(self) -> Any:
+        """The parallel run whose parts the source arrays are (with
+        ``collective``), or None; an error for a mix of parts and others."""
+        if not self.collective:
+            return None
+        from ..parallel.manager import manager_of
+        runs = [manager_of(pa) for pa in self.particle_arrays]
+        found = {id(r): r for r in runs if r is not None}
+        if not found:
+            return None
+        if len(found) > 1 or any(r is None for r in runs):
+            parts = [pa.name for pa, r in zip(self.particle_arrays, runs) if r is not None]
+            others = [pa.name for pa, r in zip(self.particle_arrays, runs) if r is None]
+            raise ValueError(
+                f"Interpolator: the arrays {parts} are parts of a parallel run but "
+                f"{others or 'some'} are not (or are another run's): interpolate a run's "
+                "arrays together, and other arrays with another Interpolator")
+        return next(iter(found.values()))
+
+    def _bounding_box(self) -> np.ndarray:
+        lo, hi = _extent(self.particle_arrays)
+        if self._run is not None:
+            lo = self._run.comm.allreduce(lo, "min")
+            hi = self._run.comm.allreduce(hi, "max")
+        return _box(lo, hi)
+
+    def _check_same_call(self, prop: str, comp: int) -> None:
+        """Every rank asks for the same thing (collective): else a
+        ValueError on every rank, naming what differs."""
+        assert self.pa is not None
+        pts = np.ascontiguousarray(np.stack([np.ravel(self.x), np.ravel(self.y),
+                                             np.ravel(self.z)]))
+        fields = ("the property", "the component", "the method", "the kernel",
+                  "the source arrays", "the number of points", "the points' checksum")
+        mine = (prop, comp, self.method, type(self.kernel).__name__,
+                tuple(pa.name for pa in self.particle_arrays), int(pts.shape[1]),
+                zlib.crc32(pts.tobytes()))
+        comm = self._run.comm
+        every = comm.allgather(mine)
+        for r, theirs in enumerate(every):
+            if theirs != every[0]:
+                k = next(i for i in range(len(mine)) if theirs[i] != every[0][i])
+                raise ValueError(
+                    f"Interpolator.interpolate over a parallel run's arrays is collective: "
+                    f"every rank calls it together with the same points, property and "
+                    f"method, but rank 0 and rank {r} differ in {fields[k]} "
+                    f"({every[0][k]!r} and {theirs[k]!r})")
+
+    def _own_part(self, pa: ParticleArray, prop: str) -> ParticleArray:
+        """A copy of this rank's own particles of ``pa`` (no halo copies),
+        with what the sums read and ``temp_prop`` the property."""
+        n = pa.num_real_particles
+        names = [p for p in ("x", "y", "z", "h", "m", "rho") if p in pa.properties]
+        part = pa.extract_particles(np.arange(n), props=names)
+        part.add_property("temp_prop")
+        if prop in pa.properties:
+            part.get_carray("temp_prop")[:n] = pa.get_carray(prop)[:n]
+        return part
+
+    def _whole(self, pa: ParticleArray, prop: str) -> ParticleArray:
+        """Every rank's own particles of ``pa``, all properties, gathered
+        (rank by rank), with ``temp_prop`` the property."""
+        n = pa.num_real_particles
+        mine = {p: np.array(a[:n * pa.stride[p]]) for p, a in pa.properties.items()
+                if p != "temp_prop"}
+        parts = self._run.comm.allgather(mine)
+        #: where this rank's particles are in the whole array
+        whole_at = sum(part["gid"].size for part in parts[:self._run.comm.rank])
+        whole = pa.empty_clone([p for p in mine])
+        whole.__dict__["_whole_at"] = whole_at
+        data = {p: np.concatenate([part[p] for part in parts]).reshape(-1, pa.stride[p])
+                for p in mine}
+        whole.add_particles(align=False, **data)
+        whole.add_property("temp_prop")
+        if prop in whole.properties:
+            total = whole.get_number_of_particles()
+            whole.get_carray("temp_prop")[:total] = whole.get_carray(prop)[:total]
+        return whole
+
+    def _whole_run_domain(self) -> DomainManager | None:
+        """A periodic domain for the copies: the given one's box, else the
+        run's (its halo makes the run's periodic images, which the copies
+        do not have)."""
+        box = self.domain_manager if self.domain_manager is not None else self._run.domain
+        if box is None:
+            return None
+        from ..parallel.periodic import periodicity
+        per = periodicity(box, self._run.dim)
+        if not per.any:
+            return None
+        bounds: dict[str, Any] = {}
+        for d, ax in enumerate("xyz"[:per.dim]):
+            if per.periodic[d]:
+                bounds.update({f"{ax}min": float(per.lo[d]), f"{ax}max": float(per.hi[d]),
+                               f"periodic_in_{ax}": True})
+        return DomainManager(**bounds)
+
+    def _keep_summation_densities(self, wholes: list[ParticleArray]) -> None:
+        """``'order1'`` recomputes the sources' densities by summation, and
+        a serial run's arrays keep them (as PySPH's do): so do this rank's
+        own particles (and the run's halo copies follow at its next update,
+        which from now on refreshes every property)."""
+        for pa, whole in zip(self.particle_arrays, wholes):
+            n, at = pa.num_real_particles, whole.__dict__["_whole_at"]
+            pa.get_carray("rho")[:n] = whole.get_carray("rho")[at:at + n]
+        self._run.writes_unknown()
+
+    def _interpolate_whole_run(self, prop: str, comp: int) -> np.ndarray:
+        """:meth:`interpolate` over a parallel run's parts (collective)."""
+        assert self.pa is not None
+        self._check_same_call(prop, comp)
+        whole = self.method == "order1" or self.equations is not None
+        sources = [self._whole(pa, prop) if whole else self._own_part(pa, prop)
+                   for pa in self.particle_arrays]
+        arrays = sources + [self.pa]
+        if self.evaluator is None:
+            self.evaluator = SPHEvaluator(arrays, self._equations(sums=not whole),
+                                          dim=self.kernel.dim, kernel=self.kernel,
+                                          domain_manager=self._whole_run_domain())
+        else:
+            self.evaluator.update_particle_arrays(arrays)
+        self.evaluator.evaluate()
+        n = self.pa.num_real_particles
+        if whole:
+            if self.method == "order1" and self.equations is None:
+                self._keep_summation_densities(sources)
+                return self._solve_first_order()[:, comp]
+            return np.array(self.pa.get_carray("prop")[:n])
+        weight = {"shepard": "number_density", "splash_norm": "unity"}.get(self.method)
+        names = ["prop"] + ([weight] if weight else [])
+        local = np.concatenate([self.pa.get_carray(name)[:n] for name in names])
+        total = self._run.comm.allreduce(local, "sum")
+        value = total[:n].copy()
+        if weight:
+            w = total[n:]
+            np.divide(value, w, out=value, where=w > 1e-12)
+        return value
+
     # -- internals -----------------------------------------------------------------------
     def _warn_if_one_ranks_part(self) -> None:
         """Warn (once per interpolator) when a source array is one rank's
-        part of a run on several ranks: its particles and their halo copies
+        part of a run on several ranks (``collective=False``, or a mix the
+        collective path cannot take): its particles and their halo copies
         (tagged ``Remote``) reach one interaction radius of the run's kernel
         beyond the rank's own region, and the interpolator's kernel (the
         Gaussian: 3 h) further, so values near another rank's particles are
@@ -348,18 +577,22 @@ class Interpolator:
                     f"Interpolator: the array {pa.name!r} is this rank's part of a run on "
                     "several MPI ranks (its own particles and the halo copies the run's "
                     "kernel needs): values at points near another rank's particles differ "
-                    "from a serial run's, and points far from this rank's get none. "
-                    "Interpolate from the run's output files (psph.solver.utils.load) for "
-                    "the whole flow", RankPartInterpolationWarning, stacklevel=3)
+                    "from a serial run's, and points far from this rank's get none "
+                    "(collective=False; the default interpolates over the whole run, "
+                    "every rank calling it together)", RankPartInterpolationWarning,
+                    stacklevel=3)
                 return
 
-    def _equations(self) -> list[Any]:
+    def _equations(self, sums: bool = False) -> list[Any]:
+        """The method's equations (``sums``: the sums only, for the
+        divisions after the ranks' sums are added)."""
         if self.equations is not None:
             return list(self.equations)
         names = [pa.name for pa in self.particle_arrays]
-        simple = {"shepard": InterpolateFunction, "sph": InterpolateSPH,
-                  "splash": SPLASHInterpolateProperty,
-                  "splash_norm": SPLASHInterpolatePropertyNormalized}
+        simple = {"shepard": _ShepardSums if sums else InterpolateFunction,
+                  "sph": InterpolateSPH, "splash": SPLASHInterpolateProperty,
+                  "splash_norm": _SplashNormSums if sums else
+                  SPLASHInterpolatePropertyNormalized}
         if self.method in simple:
             return [simple[self.method](dest="interpolate", sources=names)]
         return [
@@ -383,8 +616,13 @@ class Interpolator:
         return out
 
     def _points_array(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> ParticleArray:
-        hmax = max(float(np.max(pa.get("h"))) for pa in self.particle_arrays
-                   if pa.get_number_of_particles())
+        hs = [float(np.max(pa.get("h"))) for pa in self.particle_arrays
+              if pa.num_real_particles]
+        hmax = max(hs, default=-np.inf)
+        if self._run is not None:
+            hmax = self._run.comm.allreduce(hmax, "max")
+        if not np.isfinite(hmax):
+            raise ValueError("Interpolator: the particle arrays have no particles")
         pa = get_particle_array(name="interpolate", x=x, y=y, z=z, h=hmax,
                                 number_density=0.0)
         if self.method == "order1":
@@ -399,6 +637,9 @@ class Interpolator:
 
     def _set_particle_arrays(self, particle_arrays: Sequence[ParticleArray]) -> None:
         self.particle_arrays = list(particle_arrays)
+        self._run = self._find_run()
+        if self._run is not None:
+            return  # (the copies get temp_prop; the run's arrays keep their layout)
         for pa in self.particle_arrays:
             if "temp_prop" not in pa.properties:
                 pa.add_property("temp_prop")
