@@ -285,6 +285,32 @@ def test_restart_does_not_create_the_scene(tmp_path):
         assert (_final_state(again)[prop] == want).all(), prop
 
 
+def test_a_restart_past_max_steps_names_the_option(tmp_path):
+    """A restart from iteration 2 with --max-steps 1 ran no step and said only
+    "0 steps" (max_steps counts from the run's start, not from the restart):
+    now a clear error, as a final time before the restart's is. At exactly
+    max_steps the run says why it runs no step."""
+    from psph.solver.solver import SolverSettingsError
+
+    Hooked(fname="hooked").run(BASE + ["-d", str(tmp_path / "a")])
+    start = str(tmp_path / "a" / "hooked_2.hdf5")
+    argv = [a for a in BASE if a != "4"]
+    at = argv.index("--max-steps")
+    with pytest.raises(SolverSettingsError, match=re.escape(
+            "max_steps = 1 is below the iteration 2 of the restart file: there is nothing "
+            "to run; max_steps (--max-steps) counts the iterations from the run's start, "
+            "not from the restart: give more than 2")):
+        Hooked(fname="hooked").run(argv[:at + 1] + ["1"] + argv[at + 1:] + [
+            "-d", str(tmp_path / "b"), "--restart", start])
+    again = Hooked(fname="hooked")
+    again.run(argv[:at + 1] + ["2"] + argv[at + 1:] + [
+        "-d", str(tmp_path / "c"), "--restart", start])
+    assert again.solver.iteration == 2
+    log = (tmp_path / "c" / "hooked.log").read_text()
+    assert re.search(r"WARNING psph: the restart file's state \(iteration 2, t = [0-9.e-]+\) "
+                     r"is already at the end of the run, max_steps = 2 ", log), log
+
+
 def test_a_restarted_run_reports_its_part_and_the_whole_wall_time(tmp_path, caplog,
                                                                    monkeypatch):
     """The wall time of a restarted run is the restarted part's: its summary

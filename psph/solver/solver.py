@@ -538,6 +538,13 @@ class Solver:
         if self.tf < self.t - 1e-12 * max(1.0, abs(self.t)):
             bad(f"the final time tf = {self.tf:.6g} is before the current time t = "
                 f"{self.t:.6g}{where}: there is nothing to run; give a later final time")
+        if self.restarted and self.max_steps is not None and \
+                0 <= self.max_steps < self.iteration:
+            # (it ran no step and said only "0 steps")
+            bad(f"max_steps = {self.max_steps} is below the iteration {self.iteration} of "
+                "the restart file: there is nothing to run; max_steps (--max-steps) "
+                "counts the iterations from the run's start, not from the restart: give "
+                f"more than {self.iteration}")
 
     def _check_kernel(self) -> None:
         """The kernel must be an instance (not its class) made for the
@@ -784,6 +791,20 @@ class Solver:
             left = by_time if left is None else min(left, by_time)
         return left
 
+    def _warn_restart_at_its_end(self) -> None:
+        """A restart whose state is exactly at the run's end (its iteration
+        is ``max_steps``, or its time ``tf``) runs no step; it said only "0
+        steps" (``max_steps`` counts the iterations from the run's start, not
+        from the restart, as PySPH's)."""
+        if self.max_steps is not None and self.iteration >= self.max_steps:
+            why = (f"max_steps = {self.max_steps} (--max-steps counts the iterations from the "
+                   "run's start, not from the restart)")
+        else:
+            why = f"tf = {self.tf:g}"
+        logger.warning("psph: the restart file's state (iteration %d, t = %.6g) is already at "
+                       "the end of the run, %s: no step is run; raise it to go on",
+                       self.iteration, self.t, why)
+
     def _done(self) -> bool:
         if self.max_steps is not None and self.iteration >= self.max_steps:
             return True
@@ -825,6 +846,8 @@ class Solver:
         else:
             # What was read from the file, before a step spreads a bad value.
             self.check_health(all_props=True, when="in the state loaded for the restart")
+            if self._done() and self.rank == 0:
+                self._warn_restart_at_its_end()
         self.update_particle_time()
         just_wrote = True
         start = time.perf_counter()
