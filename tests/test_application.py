@@ -959,6 +959,58 @@ def test_sigterm_ends_a_process_whose_main_thread_never_acts_on_it(tmp_path):
     assert "the process ends now" in run.stderr
 
 
+_POOL_SCRIPT = """
+import multiprocessing, os, signal, sys, time
+sys.path.insert(0, {tests!r})
+from periodic_app import PeriodicShear
+from psph.solver import application
+from psph.solver.tools import Tool
+
+application.SIGTERM_GRACE = 1.0
+
+class Pool(Tool):
+    def post_step(self, solver):
+        if solver.count == 1:
+            # (the end of the block terminates the workers: SIGTERM)
+            with multiprocessing.get_context("fork").Pool(2) as pool:
+                print("pool", pool.map(abs, [-1, -2]), flush=True)
+        elif solver.count < 8:
+            time.sleep(0.25)  # (longer than the grace, all told)
+        else:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+class App(PeriodicShear):
+    def create_tools(self):
+        return [Pool()]
+
+App(fname="periodic").run(sys.argv[1:])
+print("not reached")
+"""
+
+
+def test_a_pool_of_forked_workers_in_a_run_keeps_sigterm_its_own(tmp_path):
+    """A tool that used a fork ``multiprocessing`` pool (``with Pool()``,
+    which terminates its workers with SIGTERM at the block's end): each
+    worker printed a Terminated traceback (it had psph's handler), and its
+    SIGTERM woke the parent's watcher through the inherited wakeup pipe,
+    which ended the parent, its run going well, after the grace time. The
+    workers now end as before, the run goes on, and its own SIGTERM still
+    ends it saying where."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "pool.py"
+    script.write_text(_POOL_SCRIPT.format(tests=os.path.dirname(__file__)))
+    run = subprocess.run([sys.executable, str(script), *BASE[:-4], "--max-steps", "12",
+                          "--pfreq", "100", "-d", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=300)
+    said = run.stdout + run.stderr
+    assert "pool [1, 2]" in run.stdout, said
+    assert "has not ended within" not in said and "Traceback" not in said, said
+    assert "psph: terminated (SIGTERM) at iteration 8, t = " in said, said
+    assert run.returncode == 143 and "not reached" not in said, said
+
+
 class _PySPHConfigured(PeriodicShear):
     """Configures its solver with PySPH's setters, as a ported script does."""
 

@@ -400,15 +400,48 @@ def _interrupt_between_steps(solver: Solver) -> Iterator[None]:
     raise_if_caught.psph_reads_only = True  # type: ignore[attr-defined]
 
     previous = {signum: signal.signal(signum, handler) for signum in handled}
+    if signal.SIGTERM in handled:
+        _RUNS_SIGNALS["handler"] = handler
     solver.pre_step_callbacks.insert(0, raise_if_caught)
     try:
         with _backstop_after_sigterm() if signal.SIGTERM in handled else \
                 contextlib.nullcontext():
             yield
     finally:
+        _RUNS_SIGNALS.pop("handler", None)
         for signum, was in previous.items():
             signal.signal(signum, was)
         solver.pre_step_callbacks.remove(raise_if_caught)
+
+
+#: what the time loop of this process set up for SIGTERM (its handler, the
+#: watcher's wakeup pipe), which a process forked during the run must not keep
+_RUNS_SIGNALS: dict[str, Any] = {}
+
+
+def _drop_the_runs_sigterm_in_a_child() -> None:
+    """A process forked during the run (a worker of a ``multiprocessing``
+    pool that a tool or callback starts) ends on SIGTERM as before, as
+    ``Pool.terminate`` (and the end of a ``with Pool()`` block) expects: it
+    keeps neither psph's handler (which printed a Terminated traceback in
+    each worker) nor the wakeup pipe, whose byte made the parent's watcher
+    end the parent, its run going well, after the grace time."""
+    handler = _RUNS_SIGNALS.pop("handler", None)
+    pipe = _RUNS_SIGNALS.pop("pipe", None)
+    with contextlib.suppress(ValueError):  # (not the main thread: nothing to undo)
+        if handler is not None and signal.getsignal(signal.SIGTERM) is handler:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        if pipe is not None:
+            signal.set_wakeup_fd(-1)
+    if pipe is not None:
+        # (its write end, open in the parent while the run lasts; the read
+        # end the watcher may have closed, and the number be another file's)
+        with contextlib.suppress(OSError):
+            os.close(pipe[1])
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_drop_the_runs_sigterm_in_a_child)
 
 
 #: seconds a process has after SIGTERM to end its run itself (it takes
@@ -456,9 +489,11 @@ def _backstop_after_sigterm(grace: float | None = None) -> Iterator[None]:
         os._exit(128 + signal.SIGTERM)
 
     threading.Thread(target=watch, name="psph-sigterm-backstop", daemon=True).start()
+    _RUNS_SIGNALS["pipe"] = (read_end, write_end)
     try:
         yield
     finally:
+        _RUNS_SIGNALS.pop("pipe", None)
         signal.set_wakeup_fd(-1)
         os.close(write_end)
 
