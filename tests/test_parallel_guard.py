@@ -158,3 +158,46 @@ def test_a_ctrl_c_is_one_line_without_a_traceback():
     except KeyboardInterrupt as exc:
         msg = failure_message(comm, type(exc), exc, exc.__traceback__)
     assert msg == "psph: rank 0 of 1 was interrupted (Ctrl-C, SIGINT); the whole job ends"
+
+
+#: each rank runs its own one-rank application (a sweep); rank 1's fails in
+#: set-up while rank 0 works on, outside any collective
+ONE_RANK_APPS = """
+    import sys, time
+    sys.path.insert(0, {tests!r})
+    from periodic_app import PeriodicShear
+    from psph.parallel import get_communicator
+
+    world = get_communicator()
+
+    class Failing(PeriodicShear):
+        def create_particles(self):
+            if world.rank == 1:
+                raise RuntimeError("boom in a one-rank run")
+            return super().create_particles()
+
+    app = Failing(fname="sweep", comm=world.split(world.rank))
+    app.run(["--nx", "8", "--max-steps", "1", "-q", "--disable-output",
+             "-d", "out%d" % world.rank])
+    time.sleep(60)  # (rank 0: more work; the job must not wait for it)
+    print("not reached", flush=True)
+"""
+
+
+def test_a_crash_in_a_one_rank_run_inside_a_larger_job_ends_the_job(tmp_path):
+    """An application given a one-rank communicator inside an MPI job (one
+    run of a sweep per rank) keeps the job's abort hook: its crash ends the
+    whole job at once with its message. It used to take the hook away, so
+    the crashed rank left and the others worked on (or waited for it)."""
+    import time
+
+    script = tmp_path / "sweep.py"
+    script.write_text(textwrap.dedent(ONE_RANK_APPS.format(tests=os.path.join(ROOT, "tests"))))
+    start = time.monotonic()
+    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
+                         capture_output=True, text=True, timeout=50, cwd=tmp_path)
+    text = out.stdout + out.stderr
+    assert out.returncode != 0, text
+    assert "psph: rank 1 of 2 failed: RuntimeError: boom in a one-rank run" in out.stderr, text
+    assert "not reached" not in out.stdout, text
+    assert time.monotonic() - start < 40, text

@@ -133,8 +133,9 @@ def guard_from_start() -> None:
     every rank, MPI lets the failing rank end the job (this hook), and a rank
     that leaves with ``sys.exit`` is seen by the others' collective watchdog.
     Nothing happens in a process that no launcher started or with
-    ``PSPH_NO_MPI=1``; a run whose application is given a one-rank
-    communicator takes the hook away again (:func:`drop_start_guard`).
+    ``PSPH_NO_MPI=1``. A run whose application is given a one-rank
+    communicator inside a larger job keeps it: its crash ends the job too
+    (the job's other ranks may wait for it).
     """
     if not launched_by_mpi():
         return
@@ -142,14 +143,6 @@ def guard_from_start() -> None:
     if comm.is_parallel and getattr(sys.excepthook, "psph_abort_comm", None) is not comm:
         install_abort_on_exception(comm)
         sys.excepthook.psph_start_guard = True  # type: ignore[attr-defined]
-
-
-def drop_start_guard() -> None:
-    """Take away the hook of :func:`guard_from_start` (a run on a one-rank
-    communicator inside a larger job: its failure is its own)."""
-    hook = sys.excepthook
-    if getattr(hook, "psph_start_guard", False):
-        sys.excepthook = hook.psph_previous  # type: ignore[attr-defined]
 
 
 @contextmanager

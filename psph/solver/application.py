@@ -917,13 +917,16 @@ class Application:
             set_parallel_reducer(None)
         else:
             install_parallel_reducer(self.comm)
-        if self.comm.size > 1:
+        # An uncaught exception ends the whole MPI job: this run's ranks, and
+        # for a run on a one-rank communicator inside a larger job (one of
+        # several serial runs, say) the job's, whose other ranks may wait for
+        # this one in their own collectives (the hook of
+        # psph.parallel.guard.guard_from_start, kept).
+        job = self.comm if self.comm.size > 1 else get_communicator()
+        if job.size > 1:
             from ..parallel.guard import install_abort_on_exception
-            if getattr(sys.excepthook, "psph_abort_comm", None) is not self.comm:
-                install_abort_on_exception(self.comm)
-        else:
-            from ..parallel.guard import drop_start_guard
-            drop_start_guard()
+            if getattr(sys.excepthook, "psph_abort_comm", None) is not job:
+                install_abort_on_exception(job)
         # A crash in compiled code (a segmentation fault: an equation that
         # indexes past an array, a C library) prints where Python was, on the
         # rank that crashed, before the process dies (and the launcher ends
