@@ -1,6 +1,7 @@
 """Stage 3 of the lowering on its own: loop plan -> Cython source (text only)."""
 
 import re
+import warnings
 
 import equations_for_tests as E
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 from psph.base.kernels import CubicSpline
 from psph.base.utils import get_particle_array
 from psph.codegen.cython_writer import CANDIDATE_BLOCK, HEADER, write_cython
-from psph.codegen.plan import build_plan
+from psph.codegen.plan import NeighbourWriteWarning, build_plan
 from psph.codegen.translator import CodeGenerationError
 from psph.sph.equation import Group
 
@@ -299,7 +300,10 @@ def test_a_binned_destination_is_walked_cell_by_cell():
                            # where the order of the destinations shows in the values
                            ([Group([AddsToItsSources("fluid", ["solid"]),
                                     E.SumWA("solid", ["fluid"])])], False)):
-        src = source(groups, dim=2, openmp=openmp)
+        with warnings.catch_warnings():
+            # (AddsToItsSources is warned of: a loop adding to its neighbours)
+            warnings.simplefilter("ignore", NeighbourWriteWarning)
+            src = source(groups, dim=2, openmp=openmp)
         index = int(re.findall(r"cdef void _nb_(\d+)\(", src)[0])  # the fluid's pass
         assert f"cdef void _nb_{index}(long d_idx, double t, double dt," in src
         assert "floor(" in neighbour_method(src, index)

@@ -505,3 +505,43 @@ def test_what_a_copy_computes_from_its_shifted_coordinates_reaches_the_next_step
     elif not {"r", "q2"} <= seen.get("fluid", set()):
         problems.append(f"the updates carried {seen}")
     assert_all_ranks(comm, problems)
+
+
+class AddsToNeighbours(Equation):
+    """A loop that adds to its neighbours' ``arho`` (a scatter: right in one
+    serial thread only)."""
+
+    def loop(self, d_idx, s_idx, s_arho, d_m, WIJ):
+        s_arho[s_idx] += d_m[d_idx] * WIJ
+
+
+@pytest.mark.mpi(min_size=2)
+def test_a_loop_that_writes_its_neighbours_is_an_error_on_several_ranks(tmp_path_factory):
+    """On several ranks a loop's write to a neighbour lands on another
+    rank's particle's copy and is lost: the run would differ from a serial
+    one, so it stops at set-up, on every rank, naming the equation, the file
+    and the line (serially it is a warning)."""
+    import contextlib
+
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    from periodic_app import PeriodicShear
+
+    from psph.codegen.plan import NeighbourWriteWarning
+    from psph.codegen.translator import CodeGenerationError
+
+    class Scattering(PeriodicShear):
+        def create_equations(self):
+            return [*super().create_equations(),
+                    Group([AddsToNeighbours("fluid", ["fluid"])])]
+
+    comm = get_communicator()
+    out = comm.bcast(str(tmp_path_factory.mktemp("scatter")) if comm.rank == 0 else None)
+    line = AddsToNeighbours.loop.__code__.co_firstlineno + 1
+    with pytest.warns(NeighbourWriteWarning) if comm.rank == 0 else \
+            contextlib.nullcontext():
+        with pytest.raises(CodeGenerationError) as err:
+            Scattering(fname="scatter").run(["--nx", "12", "--max-steps", "2", "-q",
+                                             "--disable-output", "-d", out])
+    assert str(err.value).startswith(
+        f"on {comm.size} MPI ranks: AddsToNeighbours.loop ({__file__}, line {line}): "
+        "writes s_arho[s_idx], a property of the neighbour"), str(err.value)

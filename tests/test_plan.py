@@ -11,7 +11,13 @@ import pytest
 
 from psph.base.kernels import CubicSpline
 from psph.base.utils import get_particle_array
-from psph.codegen.plan import ModulePlan, RankDependentWriteWarning, build_plan, expand_symbols
+from psph.codegen.plan import (
+    ModulePlan,
+    NeighbourWriteWarning,
+    RankDependentWriteWarning,
+    build_plan,
+    expand_symbols,
+)
 from psph.codegen.translator import CodeGenerationError
 from psph.sph.equation import Equation, Group, declare
 from psph.sph.integrator_step import EulerStep
@@ -729,3 +735,80 @@ def test_what_a_real_false_pass_computes_from_a_coordinates_value_is_stale_too(r
     assert {"q", "p", "s"} <= stale["fluid"]
     # p from rho alone (no coordinate behind it) is still not carried
     assert "p" not in _stale([Group([E.WriteP("fluid")], real=False)] + reader)["fluid"]
+
+
+# -- writes through helpers, and to neighbours -------------------------------------------
+
+def put(a=[0.0], i=0, v=0.0):  # noqa: B006
+    """Write ``a[i]`` (the index is the caller's)."""
+    a[i] = v
+
+
+def put_first(a=[0.0], v=0.0):  # noqa: B006
+    """Write ``a[0]`` through :func:`put` (a fixed index in a helper's helper)."""
+    put(a, 0, v)
+
+
+class WritesThroughHelpers(Equation):
+    """Two fixed-index writes through helpers (lines 1 and 2 of the body)
+    and one that follows the particle (no warning)."""
+
+    def _get_helpers_(self):
+        return [put, put_first]
+
+    def initialize(self, d_idx, d_sa, d_sb, d_s):
+        put(d_sa, 0, 1.0)
+        put_first(d_sb, 2.0)
+        put(d_s, d_idx, 3.0)
+
+
+def test_a_fixed_index_write_through_a_helper_warns_naming_the_call_and_line():
+    """``put(d_sa, 0, v)`` with a helper that writes ``a[i]`` writes d_sa[0]
+    for every particle, as ``d_sa[0] = v`` does (which psph warns of): so
+    does a helper whose own helper writes ``a[0]``. ``put(d_s, d_idx, v)``
+    follows the particle. (Before, only the direct write was warned of.)"""
+    with pytest.warns(RankDependentWriteWarning) as got:
+        plan_of([Group([WritesThroughHelpers("fluid", None)])])
+    first = WritesThroughHelpers.initialize.__code__.co_firstlineno
+    texts = sorted((w.lineno, str(w.message)) for w in got)
+    assert [line for line, _ in texts] == [first + 1, first + 2], texts
+    assert texts[0][1].startswith(f"WritesThroughHelpers.initialize ({__file__}, line "
+                                  f"{first + 1}): writes d_sa through the helper call "
+                                  "put(d_sa, 0, 1.0), an element of the per-particle "
+                                  "property 'sa' of array 'fluid'"), texts[0][1]
+    assert "writes d_sb through the helper call put_first(d_sb, 2.0)" in texts[1][1]
+
+
+class ScattersToNeighbours(Equation):
+    """A loop that adds to its neighbours, directly and through a helper."""
+
+    def _get_helpers_(self):
+        return [put]
+
+    def loop(self, d_idx, s_idx, s_sb, s_sa, WIJ):
+        s_sb[s_idx] += WIJ
+        put(s_sa, s_idx, WIJ)
+
+
+def test_a_loop_that_writes_its_neighbours_warns_naming_the_equation_and_line():
+    """``s_sb[s_idx] += ...`` in ``loop`` scatters into the neighbours: right
+    in one serial thread, wrong on several ranks (and the plan counted it as
+    no write). It is warned of at code generation, naming the equation, the
+    file and the line, for the direct write and the one through a helper;
+    the plan keeps the messages for the solver (an error on ranks). A
+    loop_pair's writes to its neighbour are its job: no warning."""
+    with pytest.warns(NeighbourWriteWarning) as got:
+        plan = plan_of([Group([ScattersToNeighbours("fluid", ["solid"])])])
+    first = ScattersToNeighbours.loop.__code__.co_firstlineno
+    assert sorted(w.lineno for w in got) == [first + 1, first + 2]
+    assert len(plan.neighbour_writes) == 2
+    text = plan.neighbour_writes[0]
+    assert text.startswith(f"ScattersToNeighbours.loop ({__file__}, line {first + 1}): "
+                           "writes s_sb[s_idx], a property of the neighbour (source "
+                           "array 'solid')"), text
+    assert "on several MPI ranks" in text
+    assert "s_sa through the helper call put(s_sa, s_idx, WIJ)" in plan.neighbour_writes[1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RankDependentWriteWarning)
+        pairs = plan_of([Group([E.PairSum("fluid", ["fluid"])])])
+    assert pairs.neighbour_writes == []

@@ -55,6 +55,12 @@ class RankDependentWriteWarning(UserWarning):
     not depend on the particle (``d_x[0]``): its result depends on the order
     of the particles and on the number of MPI ranks."""
 
+
+class NeighbourWriteWarning(RankDependentWriteWarning):
+    """A ``loop`` (or ``loop_all``) writes a property of its neighbour
+    (``s_<prop>``): right in one serial thread only; on several MPI ranks
+    the neighbour may be another rank's particle (an error there)."""
+
 #: the arguments only ``loop_all`` has: the neighbours of the destination
 #: particle in one source array (their indices) and how many there are
 LOOP_ALL_ARGS = {"NBRS": "long*", "N_NBRS": "long"}
@@ -219,6 +225,10 @@ class ModulePlan:
     #: by the time of a domain update (see :func:`stale_at_update`); None
     #: when Python code the plan does not see runs among the groups
     stale_at_update: dict[str, set[str]] | None = None
+    #: the warnings of ``loop`` methods that write their neighbours
+    #: (``s_<prop>``): right serially in one thread only, an error on
+    #: several MPI ranks (see :meth:`_Builder.warn_neighbour_writes`)
+    neighbour_writes: list[str] = field(default_factory=list)
 
     def describe(self) -> str:
         """A human-readable summary of the loops (for ``--print-plan`` style use)."""
@@ -279,6 +289,9 @@ class _Builder:
         self.helper_functions: list[TranslatedFunction] = []
         #: the constant-index writes warned of (:meth:`warn_constant_writes`)
         self._warned: set[tuple[Any, ...]] = set()
+        #: the warnings of neighbour writes in ``loop`` (see
+        #: :meth:`warn_neighbour_writes`), an error on several ranks
+        self.neighbour_writes: list[str] = []
         #: helper function -> its translation (each is translated once)
         self._helpers: dict[Any, TranslatedFunction] = {}
         self._helper_count = 0
@@ -443,17 +456,18 @@ class _Builder:
         unused = set(range(self.dim, 3))
         zeros = {s.name: unused for s in PAIR_SYMBOLS if s.vector and s.name in types} \
             if unused else None
-        functions, function_types, function_writes = self.helpers_of(obj)
+        functions, function_types, function_writes, index_writes = self.helpers_of(obj)
         fn = translate_function(
             func, f"f{obj_index}_{method}{tag}", types, owner=obj.__class__.__name__,
             self_mode="struct", self_param_types={k: t for k, (t, _) in
                                                   struct.fields.items()},
             self_struct=struct.name, kernel_methods=self.kernel_methods,
             zero_components=zeros, functions=functions, function_types=function_types,
-            function_writes=function_writes,
+            function_writes=function_writes, function_index_writes=index_writes,
             local_args={"s_idx": "long"} if method == "loop_all" else None)
         self.functions.append(fn)
         self.warn_constant_writes(obj, method, fn, dest, source)
+        self.warn_neighbour_writes(obj, method, fn, source)
         return Call(obj_index, method, fn, [a for a in argnames if a in types])
 
     def warn_constant_writes(self, obj: Any, method: str, fn: TranslatedFunction, dest: str,
@@ -462,7 +476,7 @@ class _Builder:
         property at an index that does not depend on the particle (a
         constant's element, ``d_pmax[0]``, is one value per array: no warning)."""
         owner = obj.__class__.__name__
-        for name, index, filename, line in fn.constant_writes:
+        for name, text, filename, line in fn.constant_writes:
             arr = dest if name.startswith("d_") else source
             if arr is None or name[2:] not in self.arrays[arr].properties:
                 continue
@@ -472,7 +486,7 @@ class _Builder:
             self._warned.add(key)
             which = "d_idx" if name.startswith("d_") else "s_idx"
             warnings.warn_explicit(
-                f"{owner}.{method} ({filename}, line {line}): writes {name}[{index}], an "
+                f"{owner}.{method} ({filename}, line {line}): writes {text}, an "
                 f"element of the per-particle property {name[2:]!r} of array {arr!r}, at "
                 f"an index that does not depend on the particle ({which}): the method runs "
                 "for every particle, and each writes that same element (the particle that "
@@ -482,8 +496,41 @@ class _Builder:
                 "(ParticleArray.add_constant) and combine the ranks' values in "
                 "reduce(self, dst, t, dt)", RankDependentWriteWarning, filename, line)
 
+    def warn_neighbour_writes(self, obj: Any, method: str, fn: TranslatedFunction,
+                              source: str | None) -> None:
+        """Warn, once per method and line, of a ``loop`` (or ``loop_all``)
+        that writes a property of its neighbour (``s_<prop>``): run for each
+        destination particle, it scatters into its neighbours, which is
+        right in one serial thread only. On several MPI ranks a neighbour
+        may be another rank's particle (a halo copy, whose write is lost, and
+        that particle's own rank never adds it), periodic ghosts are copies
+        too, and OpenMP threads race on it; nor does the plan count it as
+        a write (the copies are not refreshed with it). The solver of a run
+        on several ranks makes it an error
+        (:attr:`neighbour_writes`)."""
+        if method not in ("loop", "loop_all") or source is None:
+            return
+        owner = obj.__class__.__name__
+        for name, text, filename, line in fn.neighbour_writes:
+            key = (type(obj), method, name, filename, line)
+            if key in self._warned:
+                continue
+            self._warned.add(key)
+            message = (
+                f"{owner}.{method} ({filename}, line {line}): writes {text}, a property of "
+                f"the neighbour (source array {source!r}): {method} runs for each "
+                "destination particle and adds to its neighbours, which equals a serial "
+                "run only in one thread without periodic ghosts; on several MPI ranks a "
+                "neighbour may be another rank's particle (its halo copy takes the write, "
+                "which is lost), periodic ghosts are copies too, and OpenMP threads race. "
+                "Write the destination's properties (d_<prop>) from its neighbours instead, "
+                "or declare a symmetric pair method (loop_pair) that adds to both")
+            self.neighbour_writes.append(message)
+            warnings.warn_explicit(message, NeighbourWriteWarning, filename, line)
+
     def helpers_of(self, obj: Any
-                   ) -> tuple[dict[str, str], dict[str, str], dict[str, set[int]]]:
+                   ) -> tuple[dict[str, str], dict[str, str], dict[str, set[int]],
+                              dict[str, Any]]:
         """Translate the helper functions ``obj._get_helpers_()`` lists (once
         each) and return the names its methods may call -> the generated
         names, and -> their return types. A helper may call the helpers
@@ -491,7 +538,7 @@ class _Builder:
         return type of each is known where it is called)."""
         get = getattr(obj, "_get_helpers_", None)
         if get is None:
-            return {}, {}, {}
+            return {}, {}, {}, {}
         owner = obj.__class__.__name__
         helpers = get()
         if not isinstance(helpers, (list, tuple)):
@@ -513,17 +560,20 @@ class _Builder:
                 f"h{self._helper_count}_{h.__name__}"
         types: dict[str, str] = {}
         writes: dict[str, set[int]] = {}
+        index_writes: dict[str, Any] = {}
         for h in _callees_first(helpers, owner):
             fn = self._helpers.get(h)
             if fn is None:
                 fn = translate_function(h, names[h.__name__], helper_arg_types(h),
                                         owner=f"{owner} helper", functions=names,
-                                        function_types=types, function_writes=writes)
+                                        function_types=types, function_writes=writes,
+                                        function_index_writes=index_writes)
                 self._helpers[h] = fn
                 self.helper_functions.append(fn)
             types[h.__name__] = fn.return_type
             writes[h.__name__] = fn.written_args
-        return names, types, writes
+            index_writes[h.__name__] = fn.index_writes
+        return names, types, writes, index_writes
 
     def translate_kernel(self) -> list[TranslatedFunction]:
         """The kernel's methods, the other methods of the kernel they call
@@ -540,7 +590,7 @@ class _Builder:
                 if name not in methods and callable(getattr(k, name, None)):
                     methods[name] = f"K_{name}"
                     todo.append(name)
-        functions, function_types, function_writes = self.helpers_of(k)
+        functions, function_types, function_writes, index_writes = self.helpers_of(k)
         out = []
         # The kernel sees the same vectors: their unused components are zero.
         unused = set(range(self.dim, 3))
@@ -553,7 +603,8 @@ class _Builder:
                                     self_constants=consts, self_methods=methods,
                                     zero_components=zeros if own else None,
                                     functions=functions, function_types=function_types,
-                                    function_writes=function_writes)
+                                    function_writes=function_writes,
+                                    function_index_writes=index_writes)
             out.append(fn)
         return out
 
@@ -1095,4 +1146,5 @@ def build_plan(particles: Sequence[ParticleArray], groups: Sequence[Group], kern
                       source_arrays=b.source_arrays, refreshes=refresh_schedule(gplans),
                       copy_properties=_copy_properties(b.passes, b.arrays),
                       written=_written(b.passes, b.arrays),
-                      stale_at_update=stale_at_update(gplans, stage_passes, b.objects))
+                      stale_at_update=stale_at_update(gplans, stage_passes, b.objects),
+                      neighbour_writes=list(b.neighbour_writes))

@@ -161,9 +161,16 @@ class TranslatedFunction:
     #: helper functions the body calls (Python's ``//`` and ``%``), name -> source
     helpers: dict[str, str] = field(default_factory=dict)
     #: writes to ``d_<prop>`` / ``s_<prop>`` arrays at an index that does not
-    #: depend on the particle (``d_x[0]``): (array argument, index as written,
-    #: file, line), see :func:`constant_index_writes`
+    #: depend on the particle (``d_x[0]``, also through a helper): (array
+    #: argument, what is written as text, file, line), see
+    #: :func:`constant_index_writes`
     constant_writes: list[tuple[str, str, str, int]] = field(default_factory=list)
+    #: as a helper: its writes through its parameters (see
+    #: :func:`helper_index_writes`)
+    index_writes: list[tuple[int, frozenset[int]]] = field(default_factory=list)
+    #: writes to ``s_<prop>`` arrays (a neighbour's property), direct or
+    #: through a helper: (array argument, what is written, file, line)
+    neighbour_writes: list[tuple[str, str, str, int]] = field(default_factory=list)
 
     @property
     def arg_names(self) -> list[str]:
@@ -331,6 +338,8 @@ class _Translator:
         self.function_types = function_types
         #: and the positions of the array arguments each writes
         self.function_writes = function_writes
+        #: and their writes through their parameters (see helper_index_writes)
+        self.function_index_writes: dict[str, HelperIndexWrites] = {}
         #: array arguments the body writes (directly or through helpers)
         self.assigned: set[str] = set()
         #: parameters of the method that are locals of the generated function
@@ -984,8 +993,13 @@ class _Translator:
             written_args={k for k, (a, _) in enumerate(self.args) if a in self.assigned},
             origin=f"{self.owner}.{self.method} from {self.filename}:{self.first_line}",
             helpers=self.helpers,
-            constant_writes=[(name, index, self.filename, self.first_line + line - 1)
-                             for name, index, line in constant_index_writes(self.node)],
+            constant_writes=[(name, text, self.filename, self.first_line + line - 1)
+                             for name, text, line in constant_index_writes(
+                                 self.node, self.function_index_writes)],
+            index_writes=helper_index_writes(self.node, self.function_index_writes),
+            neighbour_writes=[(name, text, self.filename, self.first_line + line - 1)
+                              for name, text, line in neighbour_writes(
+                                  self.node, self.function_writes)],
         )
 
 
@@ -1017,22 +1031,30 @@ def _array_stores(target: ast.AST) -> list[ast.Subscript]:
     return []
 
 
-def constant_index_writes(node: ast.FunctionDef) -> list[tuple[str, str, int]]:
-    """The writes of a method to a particle array argument (``d_<prop>``,
-    ``s_<prop>``) at an index that does not depend on the particle: no
-    :data:`PARTICLE_INDICES` name in it, nor a local whose value comes from
-    one (``d_x[0]``, ``d_au[k]`` with ``k`` from ``range(3)``, ``d_p[i]``
-    with ``i = 0``; not ``d_x[j]`` after ``j = 3 * d_idx + 1``).
+#: a helper's writes through its array parameters: (the parameter's
+#: position, the positions of the parameters its index depends on), see
+#: :func:`helper_index_writes`
+HelperIndexWrites = list[tuple[int, frozenset[int]]]
 
-    The method runs once for every particle, so every particle writes the
-    same element: the one that happens to come first, on each MPI rank its
-    own. Returns (array argument, index as written, line in ``node``)."""
-    varying = set(PARTICLE_INDICES)
+
+def _written_elements(node: ast.FunctionDef, seeds: dict[str, set[Any]],
+                      helpers: dict[str, HelperIndexWrites]
+                      ) -> list[tuple[str, set[Any], str, int]]:
+    """Every write of ``node`` to an element of a named array, direct
+    (``a[i] = ...``) or through a helper that writes its array parameter
+    (``helper(a, i)``): (array name, the labels of ``seeds`` its index
+    depends on, what is written as text, line in ``node``). A local's labels
+    are those of every value assigned to it."""
+    labels: dict[str, set[Any]] = {n: set(v) for n, v in seeds.items()}
     binds: list[tuple[list[str], ast.AST]] = []
     stores: list[ast.Subscript] = []
+    calls: list[ast.Call] = []
     for n in ast.walk(node):
         targets: list[ast.expr]
         value: ast.expr
+        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id in helpers:
+            calls.append(n)
+            continue
         if isinstance(n, ast.Assign):
             targets, value = list(n.targets), n.value
         elif isinstance(n, (ast.AugAssign, ast.AnnAssign)):
@@ -1044,20 +1066,96 @@ def constant_index_writes(node: ast.FunctionDef) -> list[tuple[str, str, int]]:
         for t in targets:
             binds.append((_bound_names(t), value))
             stores.extend(_array_stores(t))
+
+    def of(expr: ast.AST) -> set[Any]:
+        out: set[Any] = set()
+        for name in _names_in(expr):
+            out |= labels.get(name, set())
+        return out
+
     changed = True
-    while changed:  # a local is varying once any value assigned to it is
+    while changed:  # to a fixed point: ``j = i; k = j + 1``
         changed = False
         for names, source in binds:
-            if set(names) - varying and _names_in(source) & varying:
-                varying.update(names)
-                changed = True
-    out = []
-    for st in stores:
-        name = st.value.id  # type: ignore[attr-defined]
-        if name[:2] in ("d_", "s_") and name not in PARTICLE_INDICES and \
-                not _names_in(st.slice) & varying:
-            out.append((name, ast.unparse(st.slice), st.lineno))
+            got = of(source)
+            for name in names:
+                have = labels.setdefault(name, set())
+                if not got <= have:
+                    have |= got
+                    changed = True
+    out = [(st.value.id, of(st.slice), f"{st.value.id}[{ast.unparse(st.slice)}]",  # type: ignore[attr-defined]
+            st.lineno) for st in stores]
+    for call in calls:
+        for k, deps in helpers[call.func.id]:  # type: ignore[attr-defined]
+            if k < len(call.args) and isinstance(call.args[k], ast.Name):
+                dep: set[Any] = set()
+                for j in deps:
+                    if j < len(call.args):
+                        dep |= of(call.args[j])
+                name = call.args[k].id  # type: ignore[attr-defined]
+                out.append((name, dep, f"{name} through the helper call "
+                            f"{ast.unparse(call)}", call.lineno))
     return out
+
+
+def helper_index_writes(node: ast.FunctionDef,
+                        helpers: dict[str, HelperIndexWrites] | None = None
+                        ) -> HelperIndexWrites:
+    """The writes of a helper function through its parameters (directly or
+    through the helpers it calls): (the written parameter's position, the
+    positions of the parameters its index depends on; none: a fixed index)."""
+    params = [a.arg for a in node.args.args]
+    seeds = {name: {k} for k, name in enumerate(params)}
+    found = {(params.index(name), frozenset(dep))
+             for name, dep, _, _ in _written_elements(node, seeds, helpers or {})
+             if name in params}
+    return sorted(found, key=lambda w: (w[0], sorted(w[1])))
+
+
+def constant_index_writes(node: ast.FunctionDef,
+                          helpers: dict[str, HelperIndexWrites] | None = None
+                          ) -> list[tuple[str, str, int]]:
+    """The writes of a method to a particle array argument (``d_<prop>``,
+    ``s_<prop>``) at an index that does not depend on the particle: no
+    :data:`PARTICLE_INDICES` name in it, nor a local whose value comes from
+    one (``d_x[0]``, ``d_au[k]`` with ``k`` from ``range(3)``, ``d_p[i]``
+    with ``i = 0``; not ``d_x[j]`` after ``j = 3 * d_idx + 1``), directly
+    or through a helper of ``helpers`` (``set_first(d_x, 0)`` with a helper
+    that writes ``a[i]``: see :func:`helper_index_writes`).
+
+    The method runs once for every particle, so every particle writes the
+    same element: the one that happens to come first, on each MPI rank its
+    own. Returns (array argument, what is written as text, line in ``node``)."""
+    seeds: dict[str, set[Any]] = {n: {"particle"} for n in PARTICLE_INDICES}
+    return [(name, text, line)
+            for name, dep, text, line in _written_elements(node, seeds, helpers or {})
+            if name[:2] in ("d_", "s_") and name not in PARTICLE_INDICES and not dep]
+
+
+def neighbour_writes(node: ast.FunctionDef, written_by_helpers: dict[str, set[int]]
+                     ) -> list[tuple[str, str, int]]:
+    """The writes of a method to a source (neighbour) array ``s_<prop>``,
+    direct or by passing it to a helper that writes that argument: (array
+    argument, what is written as text, line in ``node``)."""
+    out = []
+    for n in ast.walk(node):
+        targets: list[ast.expr] = []
+        if isinstance(n, ast.Assign):
+            targets = list(n.targets)
+        elif isinstance(n, (ast.AugAssign, ast.AnnAssign)):
+            targets = [n.target]
+        for t in targets:
+            for st in _array_stores(t):
+                name = st.value.id  # type: ignore[attr-defined]
+                if name.startswith("s_"):
+                    out.append((name, ast.unparse(st), st.lineno))
+        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name):
+            for k in sorted(written_by_helpers.get(n.func.id, ())):
+                if k < len(n.args) and isinstance(n.args[k], ast.Name) and \
+                        n.args[k].id.startswith("s_"):  # type: ignore[attr-defined]
+                    out.append((n.args[k].id, f"{n.args[k].id} through the helper "  # type: ignore[attr-defined]
+                                f"call {ast.unparse(n)}", n.lineno))
+    return sorted(out, key=lambda w: w[2])
 
 
 class _ZeroComponents(ast.NodeTransformer):
@@ -1151,7 +1249,8 @@ def translate_function(func: Callable, cname: str, arg_types: dict[str, str], *,
                        functions: dict[str, str] | None = None,
                        function_types: dict[str, str] | None = None,
                        function_writes: dict[str, set[int]] | None = None,
-                       local_args: dict[str, str] | None = None
+                       local_args: dict[str, str] | None = None,
+                       function_index_writes: dict[str, HelperIndexWrites] | None = None
                        ) -> TranslatedFunction:
     """Translate one method to a Cython ``cdef inline`` function.
 
@@ -1187,7 +1286,10 @@ def translate_function(func: Callable, cname: str, arg_types: dict[str, str], *,
         mapped to the generated function names; ``function_types`` gives
         their return types (``'long'`` or ``'double'``, the default) and
         ``function_writes`` the positions of the array arguments each writes
-        (an array the method passes there counts as written by it).
+        (an array the method passes there counts as written by it);
+        ``function_index_writes`` what index each writes there (see
+        :func:`helper_index_writes`), to find the fixed-index writes made
+        through them.
     local_args
         Parameters of the method that become typed locals of the generated
         function instead of arguments (``s_idx`` of ``loop_all``, which the
@@ -1197,6 +1299,7 @@ def translate_function(func: Callable, cname: str, arg_types: dict[str, str], *,
                      self_constants or {}, self_methods or {}, self_param_types or {},
                      kernel_methods or {}, functions or {}, local_args or {},
                      function_types or {}, function_writes or {})
+    tr.function_index_writes = dict(function_index_writes or {})
     if zero_components:
         tr.node = _ZeroComponents(zero_components).visit(tr.node)
         ast.fix_missing_locations(tr.node)

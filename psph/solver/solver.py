@@ -467,6 +467,13 @@ class Solver:
                                halo=halo, domain_updater=updater, openmp=openmp,
                                add_properties=add_properties,
                                compile_hook=self._compile_hook, symmetric=symmetric)
+        if pm is not None and pm.comm.size > 1 and ae.plan.neighbour_writes:
+            # a loop that adds to its neighbours: on several ranks a
+            # neighbour may be another rank's (the write goes to a copy)
+            from ..codegen.translator import CodeGenerationError
+            raise CodeGenerationError(
+                f"on {pm.comm.size} MPI ranks: {ae.plan.neighbour_writes[0]} (the run would "
+                "differ from a serial one; it runs serially, with the warning)")
         domain = getattr(nnps, "domain", None)
         if pm is None and hasattr(domain, "set_ghost_props"):
             # Kept periodic ghosts are refreshed with what the passes read.
