@@ -9,6 +9,7 @@ only the order of some sums differs).
 import json
 import os
 
+import numpy as np
 import pytest
 from example_helpers import EXAMPLES, load_example
 from test_parallel_solver import on_root, run_serial, shared_dir
@@ -108,3 +109,53 @@ def test_scene_figures_equal_serial(scene, monkeypatch):
 
     on_root(comm, check)
     assert_all_ranks(comm, [], scene)
+
+
+@pytest.mark.mpi
+def test_taylor_green_pressure_differs_from_serial_by_the_state_equations_amplification():
+    """The Taylor-Green vortex with the transport-velocity scheme (PySPH's
+    taylor_green.py's default; psph's --scheme tvf, unperturbed), 5 steps:
+    on 3 ranks p differed from serial by 4.8e-12 of its largest value (by
+    gid), above the 1e-12 bar, while rho, u, v, x, y differed by 1e-15.
+    Why: rho is a sum over neighbours, added in another order on the ranks
+    (some particles' rho differs by a few ulps: 1.3e-15), and the state
+    equation p = p0 (rho / rho0 - 1), p0 = rho0 c0^2 = 100, turns a rho
+    difference d into exactly p0 d / rho0 in p, while p itself is small at
+    this time (max |p| = 0.026, |rho - rho0| < 3e-4: p holds only the digits
+    rho has beyond its leading ones). So p is compared as that: its
+    difference equals (p0 / rho0) times rho's to round-off of p, and rho
+    (and the rest) agree to 1e-14 of their scale; relative to max |p|, p's
+    tolerance is (p0 / max |p|) times rho's (here about 3800 x 1e-14)."""
+    comm = get_communicator()
+    module = load_example("taylor_green")
+    base = shared_dir(comm)
+    out_s, out_p = os.path.join(base, "serial"), os.path.join(base, "parallel")
+    args = ["--scheme", "tvf", "--perturb", "0", "--max-steps", "5", "--pfreq", "5",
+            "--no-plot"]
+    on_root(comm, lambda: run_serial(os.path.join(EXAMPLES, "taylor_green.py"),
+                                     ["-d", out_s, *args]))
+    app = module.TaylorGreen(fname="taylor_green")
+    app.run(["-q", "-d", out_p, *args])
+    p0_over_rho0 = app.p0 / module.RHO0
+
+    def check():
+        a, b = (io.load(os.path.join(d, "taylor_green_5.hdf5"))["arrays"]["fluid"]
+                for d in (out_s, out_p))
+        ia, ib = np.argsort(a.gid), np.argsort(b.gid)
+        problems = []
+        for prop in ("rho", "u", "v", "x", "y"):
+            va, vb = a.get(prop)[ia], b.get(prop)[ib]
+            d = np.abs(va - vb).max() / np.abs(va).max()
+            if d > 1e-14:
+                problems.append(f"{prop}: {d:.2e} of its largest value")
+        pa, pb = a.get("p")[ia], b.get("p")[ib]
+        drho = a.get("rho")[ia] - b.get("rho")[ib]
+        # p's difference is rho's through the state equation, up to p's own
+        # round-off (p0 d / rho0 is exact here: rho - rho0 is, near rho0)
+        off = np.abs((pa - pb) - p0_over_rho0 * drho).max()
+        if off > 4 * np.finfo(float).eps * np.abs(pa).max():
+            problems.append(f"p: differs from serial by {off:.2e} beyond (p0/rho0) x rho's "
+                            "difference")
+        return problems
+
+    on_root(comm, check)
