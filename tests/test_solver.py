@@ -11,7 +11,7 @@ from psph.base.kernels import CubicSpline
 from psph.base.utils import get_particle_array_wcsph
 from psph.solver import io
 from psph.solver.solver import SimulationError, Solver
-from psph.sph.equation import Group
+from psph.sph.equation import Equation, Group
 from psph.sph.integrator import PECIntegrator
 from psph.sph.integrator_step import WCSPHStep
 
@@ -410,3 +410,49 @@ def test_the_first_steps_pass_seconds_hold_no_earlier_evaluation(tmp_path):
         ae.pass_seconds[name] = 100.0
     solver.solve()
     assert len(seen) == 2 and 0.0 < max(seen) < 100.0
+
+
+class AddsToNeighbours(Equation):
+    """A loop that adds to its neighbours' ``arho`` (a scatter)."""
+
+    def loop(self, d_idx, s_idx, s_arho, d_m, WIJ):
+        s_arho[s_idx] += d_m[d_idx] * WIJ
+
+
+@pytest.mark.parametrize("periodic,openmp,error", [
+    (False, False, None), (True, False, "in a periodic domain"),
+    (False, True, "with OpenMP threads")])
+def test_a_loop_that_writes_its_neighbours_runs_only_in_one_thread_without_copies(
+        tmp_path, periodic, openmp, error):
+    """A loop's write to a neighbour is right serially, in one thread,
+    without periodic ghosts (a warning says where it is and what it
+    needs); with periodic ghosts (the write to a ghost is lost) or OpenMP
+    threads (they race on it) it is an error at set-up naming the equation,
+    the file and the line (on several ranks too: test_parallel_solver)."""
+    from periodic_app import PeriodicShear
+
+    from psph.codegen.plan import NeighbourWriteWarning
+    from psph.codegen.translator import CodeGenerationError
+
+    class Scattering(PeriodicShear):
+        def create_domain(self):
+            return super().create_domain() if periodic else None
+
+        def create_equations(self):
+            return [*super().create_equations(),
+                    Group([AddsToNeighbours("fluid", ["fluid"])])]
+
+    line = AddsToNeighbours.loop.__code__.co_firstlineno + 1
+    args = ["--nx", "8", "--max-steps", "1", "-q", "--disable-output", "-d", str(tmp_path)]
+    app = Scattering(fname="scatter")
+    with pytest.warns(NeighbourWriteWarning, match=f"line {line}"):
+        if error is None:
+            app.run(args)
+        else:
+            with pytest.raises(CodeGenerationError) as err:
+                app.run(args + (["--openmp"] if openmp else []))
+            assert str(err.value).startswith(
+                f"{error}: AddsToNeighbours.loop ({__file__}, line {line}): writes "
+                "s_arho[s_idx], a property of the neighbour"), str(err.value)
+    if error is None:
+        assert app.solver.count == 1

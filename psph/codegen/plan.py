@@ -58,8 +58,9 @@ class RankDependentWriteWarning(UserWarning):
 
 class NeighbourWriteWarning(RankDependentWriteWarning):
     """A ``loop`` (or ``loop_all``) writes a property of its neighbour
-    (``s_<prop>``): right in one serial thread only; on several MPI ranks
-    the neighbour may be another rank's particle (an error there)."""
+    (``s_<prop>``): right in one serial thread without copies only; on
+    several MPI ranks the neighbour may be another rank's particle, in a
+    periodic domain a ghost, and OpenMP threads race (an error there)."""
 
 #: the arguments only ``loop_all`` has: the neighbours of the destination
 #: particle in one source array (their indices) and how many there are
@@ -227,7 +228,8 @@ class ModulePlan:
     stale_at_update: dict[str, set[str]] | None = None
     #: the warnings of ``loop`` methods that write their neighbours
     #: (``s_<prop>``): right serially in one thread only, an error on
-    #: several MPI ranks (see :meth:`_Builder.warn_neighbour_writes`)
+    #: several MPI ranks, with periodic ghosts or OpenMP (see
+    #: :meth:`_Builder.warn_neighbour_writes`)
     neighbour_writes: list[str] = field(default_factory=list)
 
     def describe(self) -> str:
@@ -290,7 +292,8 @@ class _Builder:
         #: the constant-index writes warned of (:meth:`warn_constant_writes`)
         self._warned: set[tuple[Any, ...]] = set()
         #: the warnings of neighbour writes in ``loop`` (see
-        #: :meth:`warn_neighbour_writes`), an error on several ranks
+        #: :meth:`warn_neighbour_writes`), an error on several ranks, with
+        #: periodic ghosts or OpenMP
         self.neighbour_writes: list[str] = []
         #: helper function -> its translation (each is translated once)
         self._helpers: dict[Any, TranslatedFunction] = {}
@@ -505,8 +508,8 @@ class _Builder:
         may be another rank's particle (a halo copy, whose write is lost, and
         that particle's own rank never adds it), periodic ghosts are copies
         too, and OpenMP threads race on it; nor does the plan count it as
-        a write (the copies are not refreshed with it). The solver of a run
-        on several ranks makes it an error
+        a write (the copies are not refreshed with it). The solver makes it
+        an error on several ranks, in a periodic domain and with OpenMP
         (:attr:`neighbour_writes`)."""
         if method not in ("loop", "loop_all") or source is None:
             return

@@ -431,6 +431,30 @@ class Solver:
         return ae
 
     # -- set-up ---------------------------------------------------------------------
+    @staticmethod
+    def _refuse_neighbour_writes(ae: AccelerationEval, pm: Any, domain: Any,
+                                 openmp: bool) -> None:
+        """A loop that adds to its neighbours (``s_<prop>``, warned of at code
+        generation) is right in one thread without copies only: on several
+        ranks a neighbour may be another rank's particle, in a periodic
+        domain a ghost (the write goes to the copy and is lost), and OpenMP
+        threads race on it. There it is an error."""
+        if not ae.plan.neighbour_writes:
+            return
+        where = []
+        if pm is not None and pm.comm.size > 1:
+            where.append(f"on {pm.comm.size} MPI ranks")
+        if pm is None and getattr(domain, "is_periodic", False):
+            where.append("in a periodic domain")
+        if openmp:
+            where.append("with OpenMP threads")
+        if where:
+            from ..codegen.translator import CodeGenerationError
+            raise CodeGenerationError(
+                f"{' and '.join(where)}: {ae.plan.neighbour_writes[0]} (the run would "
+                "differ from a serial one in one thread; such a run is allowed, with the "
+                "warning)")
+
     def setup(self, particles: Sequence[ParticleArray], equations: Sequence[Any],
               nnps: NeighbourSearch | None = None, kernel: Kernel | None = None,
               fixed_h: bool = True,
@@ -467,13 +491,7 @@ class Solver:
                                halo=halo, domain_updater=updater, openmp=openmp,
                                add_properties=add_properties,
                                compile_hook=self._compile_hook, symmetric=symmetric)
-        if pm is not None and pm.comm.size > 1 and ae.plan.neighbour_writes:
-            # a loop that adds to its neighbours: on several ranks a
-            # neighbour may be another rank's (the write goes to a copy)
-            from ..codegen.translator import CodeGenerationError
-            raise CodeGenerationError(
-                f"on {pm.comm.size} MPI ranks: {ae.plan.neighbour_writes[0]} (the run would "
-                "differ from a serial one; it runs serially, with the warning)")
+        self._refuse_neighbour_writes(ae, pm, getattr(nnps, "domain", None), openmp)
         domain = getattr(nnps, "domain", None)
         if pm is None and hasattr(domain, "set_ghost_props"):
             # Kept periodic ghosts are refreshed with what the passes read.
