@@ -184,46 +184,59 @@ def test_an_interpolator_over_a_parallel_runs_arrays_equals_serial(tmp_path_fact
     assert np.abs(got[-1][1]).max() > 0.1  # (a flow, not zeros everywhere)
 
 
-def two_arrays(seed=3):
+def two_arrays(seed=3, periodic=False):
     """A fluid block and a wall below it, jittered, with fields that vary
-    (the same on every rank)."""
+    (the same on every rank); ``periodic``: a lattice that repeats in x
+    with period 1."""
     rng = np.random.default_rng(seed)
     x, y = (a.ravel() for a in np.mgrid[0:1:30j, 0:0.6:18j])
+    if periodic:
+        x = x * 29 / 30 + 1 / 60
     x = x + rng.uniform(-0.005, 0.005, x.size)
     fluid = get_particle_array(name="fluid", x=x, y=y, h=0.045, m=0.0012,
                                rho=1.0 + 0.1 * rng.random(x.size), p=np.sin(3 * x) + y,
                                u=np.cos(2 * y) * x)
     wx, wy = (a.ravel() for a in np.mgrid[0:1:30j, -0.1:-0.03:3j])
+    if periodic:
+        wx = wx * 29 / 30 + 1 / 60
     wall = get_particle_array(name="wall", x=wx, y=wy, h=0.05, m=0.0013, rho=1.05,
                               p=0.5 + wx, u=np.zeros_like(wx))
     return fluid, wall
 
 
 @pytest.mark.mpi
-def test_every_method_over_distributed_arrays_equals_serial():
+@pytest.mark.parametrize("periodic", [False, True], ids=["walls", "periodic_x"])
+def test_every_method_over_distributed_arrays_equals_serial(periodic):
     """Arrays spread over the ranks by a ParallelManager (the run's kernel
     radius 2 h: halos shallower than the Gaussian's 3 h), two sources, the
     default grid and points near the ranks' boundaries: every method and
     user equations give every rank what a serial interpolation over the
-    whole arrays gives, to round-off. Ranks that ask for different points
+    whole arrays gives, to round-off; in a domain periodic in x too (the
+    run's box: the periodic images come from it, against a serial
+    interpolation given that domain). Ranks that ask for different points
     all get a ValueError (none waits)."""
+    from psph.base.nnps import DomainManager
     from psph.parallel.communicator import get_communicator
     from psph.parallel.manager import ParallelManager
+    from psph.parallel.periodic import PeriodicBox
 
     comm = get_communicator()
-    serial_arrays = two_arrays()
-    parts = list(two_arrays())
+    serial_arrays = two_arrays(periodic=periodic)
+    parts = list(two_arrays(periodic=periodic))
     if comm.rank:
         for pa in parts:
             pa.remove_particles(np.arange(pa.get_number_of_particles()))
-    pm = ParallelManager(parts, dim=2, radius_scale=2.0, comm=comm)
+    box = PeriodicBox(xmin=0.0, xmax=1.0, periodic_in_x=True) if periodic else None
+    pm = ParallelManager(parts, dim=2, radius_scale=2.0, comm=comm, domain=box)
     pm.distribute()
     assert comm.allreduce(int(parts[0].num_real_particles < 540), "sum") == comm.size
     rng = np.random.default_rng(8)
     points = dict(x=rng.uniform(-0.05, 1.05, 60), y=rng.uniform(-0.12, 0.65, 60))
 
     def both(**options):
-        return (Interpolator(serial_arrays, **options), Interpolator(parts, **options))
+        dm = DomainManager(xmin=0.0, xmax=1.0, periodic_in_x=True) if periodic else None
+        return (Interpolator(serial_arrays, domain_manager=dm, **options),
+                Interpolator(parts, **options))
 
     for method in Interpolator.METHODS:
         serial, parallel = both(**points, method=method)
