@@ -851,6 +851,61 @@ def test_ctrl_c_ends_a_serial_run_with_one_line_and_no_traceback(tmp_path, where
         assert f"the last complete output file is {last}" in said
 
 
+def test_an_interrupt_while_the_xdmf_is_updated_names_the_file_just_written(tmp_path,
+                                                                          monkeypatch):
+    """A Ctrl-C or SIGTERM after an output file was complete (renamed), while
+    the XDMF series was updated (it reads the file back), named the output
+    before it as the last complete one."""
+    from psph.solver import io
+
+    real = io.update_xdmf
+
+    def interrupted(directory, fname, **kwargs):
+        if any(f.endswith("periodic_2.hdf5") for f in io.get_files(directory, fname)):
+            raise KeyboardInterrupt
+        return real(directory, fname, **kwargs)
+
+    monkeypatch.setattr(io, "update_xdmf", interrupted)
+    app = PeriodicShear(fname="periodic")
+    with pytest.raises(KeyboardInterrupt):
+        app.run(BASE + ["-d", str(tmp_path)])
+    last = os.path.join(str(tmp_path), "periodic_2.hdf5")
+    assert app.solver.iteration == 2 and app.solver.last_output == last
+    log = (tmp_path / "periodic.log").read_text()
+    assert (f"interrupted (Ctrl-C) at iteration 2, t = {app.solver.t:.6g}; the last complete "
+            f"output file is {last} (continue with --restart {last})") in log, log
+    assert io.load(last)["solver_data"]["iteration"] == 2
+    # the info file says how far the run got (it kept set-up's: no step, no output)
+    with open(app.info_filename) as fh:
+        info = json.load(fh)
+    assert (info["completed"], info["iterations"], info["last_output"], info["t"]) == (
+        False, 2, last, app.solver.t)
+    assert info["stopped"] == "interrupted (Ctrl-C)"
+
+
+def test_a_run_stopped_by_an_error_records_how_far_it_got_in_its_info(tmp_path):
+    """The info file of a run that failed mid-way said what set-up wrote."""
+    app = _FailsAtStep3(fname="periodic")
+    with pytest.raises(RuntimeError, match="boom at step 3"):
+        app.run(BASE + ["-d", str(tmp_path)])
+    with open(app.info_filename) as fh:
+        info = json.load(fh)
+    assert (info["completed"], info["iterations"]) == (False, 2)
+    assert info["last_output"] == os.path.join(str(tmp_path), "periodic_2.hdf5")
+    assert info["stopped"] == "RuntimeError: boom at step 3"
+
+
+class _Boom(Tool):
+    def pre_step(self, solver):
+        if solver.count == 2:
+            raise RuntimeError("boom at step 3")
+
+
+class _FailsAtStep3(PeriodicShear):
+    def create_tools(self):
+        return [_Boom()]
+
+
 _TERMINATED_SCRIPT = """
 import os, signal, sys
 sys.path.insert(0, {tests!r})
@@ -891,6 +946,10 @@ def test_sigterm_ends_a_serial_run_saying_where_it_stopped(tmp_path):
             and f"; the last complete output file is {last} (continue with --restart "
             f"{last})" in said), said
     assert get_files(str(tmp_path / "out"), "periodic")[-1] == str(last)
+    with open(tmp_path / "out" / "periodic.info") as fh:
+        info = json.load(fh)
+    assert (info["completed"], info["iterations"], info["last_output"], info["stopped"]) == (
+        False, 2, str(last), "terminated (SIGTERM)")
 
 
 class _SigtermAtStep2(Tool):

@@ -1499,6 +1499,10 @@ class Application:
                          f"the last complete output file is {last} (continue with "
                          f"--restart {last})" if last else "no output file was written")
             exc.psph_reported = True  # type: ignore[attr-defined]
+            self._write_stopped_info(start, _how(exc))
+            raise
+        except BaseException as exc:
+            self._write_stopped_info(start, f"{type(exc).__name__}: {exc}")
             raise
         finally:
             if self.probes is not None:
@@ -1568,8 +1572,25 @@ class Application:
         # read_info on all ranks): none goes on before it is complete.
         self.comm.barrier()
 
+    def _write_stopped_info(self, start: float, why: str) -> None:
+        """A run that stopped (Ctrl-C, SIGTERM, an error) left the info file
+        that set-up wrote: no iteration, no output, as if nothing had run.
+        Rank 0 records how far it got and why it stopped, with no collective
+        (the other ranks may be anywhere); a failure to write (a full disk)
+        leaves the run's own error to say what happened."""
+        s = self.solver
+        if s is None or self.comm.rank != 0:
+            return
+        try:
+            self._write_info_file(s, time.perf_counter() - start, False, [peak_rss_mib()],
+                                  None, None, stopped=why)
+        except Exception:  # noqa: BLE001 - the run's own error goes on
+            logger.debug("psph: could not record the stopped run in %s", self.info_filename,
+                         exc_info=True)
+
     def _write_info_file(self, s: Any, wall: float, completed: bool | None, rss: Any,
-                         per_rank: Any, removed: dict[str, int]) -> None:
+                         per_rank: Any, removed: dict[str, int] | None,
+                         stopped: str | None = None) -> None:
         info = {"fname": self.fname, "output_dir": os.path.abspath(self.output_dir),
                 "t": s.t, "tf": s.tf, "iterations": s.iteration, "wall_time": wall,
                 # (after a restart "wall_time" is the restarted part)
@@ -1579,9 +1600,12 @@ class Application:
                 "completed": bool(s._done()) if completed is None else completed,
                 "cpu_time": wall,
                 "last_output": s.last_output, "peak_rss_mib": rss}
-        if s.out_of_bounds == "remove":
+        if s.out_of_bounds == "remove" and removed is not None:
             # the particles that left the domain (out_of_bounds="remove")
             info["removed"] = removed
+        if stopped is not None:
+            # (a run that stopped before its end: what stopped it)
+            info["stopped"] = stopped
         record = getattr(self, "restart_record", None)
         if record is not None:
             info["restart"] = record

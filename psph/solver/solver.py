@@ -699,6 +699,10 @@ class Solver:
                               parameters=self.parameters, compress=self.compress_output,
                               mpi_comm=comm if comm.size > 1 else None,
                               buffer_bytes=self.io_buffer_bytes)
+            # Complete and renamed on every rank's return: a Ctrl-C or SIGTERM
+            # from here on (the XDMF update reads the file back) names it as
+            # the last complete output, not the one before.
+            self.last_output = written
             if comm.rank == 0:
                 io.update_xdmf(self.output_directory, self.fname, cache=self._xdmf_cache,
                                buffer_bytes=self.io_buffer_bytes)
