@@ -104,13 +104,17 @@ def sampling_shear(sample, **options):
     return Sampled
 
 
-def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path):
+@pytest.mark.parametrize("method", ["shepard", "order1"])
+def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path, method):
     """A user's Interpolator over a periodic run's arrays (a tool after each
     step) reads the kept periodic ghosts: they must be those of now, with
     every property (the run keeps on them only what its equations read, and
     refreshes them when it next needs them). Near the faces it gives what
     the same interpolation over the real particles alone, with fresh
-    ghosts, gives."""
+    ghosts, gives. ``'order1'`` computes the sources' summation densities
+    first, on the ghosts too: a ghost near the layer's outer edge summed
+    only part of its neighbours (u 2.9e-8 off), until the ghosts got their
+    originals' densities before the next group, as a run's do."""
 
     from psph.base.nnps import DomainManager
 
@@ -119,12 +123,12 @@ def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path):
     def sample(fluid, interp):
         got.append([interp.interpolate(p) for p in ("au", "u", "p")])
         real = fluid.extract_particles(np.arange(fluid.num_real_particles))
-        fresh = Interpolator([real], **POINTS, domain_manager=DomainManager(
+        fresh = Interpolator([real], **POINTS, method=method, domain_manager=DomainManager(
             xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0, periodic_in_x=True,
             periodic_in_y=True))
         want.append([fresh.interpolate(p) for p in ("au", "u", "p")])
 
-    Sampled = sampling_shear(sample)
+    Sampled = sampling_shear(sample, method=method)
 
     Sampled(fname="sampled").run(["--nx", "12", "--max-steps", "3", "--disable-output",
                                   "-q", "--no-progress", "-d", str(tmp_path)])

@@ -19,6 +19,25 @@ from ..sph.acceleration_eval import AccelerationEval
 from ..sph.equation import Equation, Group
 
 
+class _KeptGhosts:
+    """Between the groups, the periodic ghosts that a run's domain manager
+    keeps in the arrays (an evaluator given no domain manager of its own)
+    get what a group wrote on their originals, as the run's passes do: a
+    later group reads the ghosts' values, which are their originals' (a
+    group writing every particle, ghosts too, as ``real=False`` does, gave
+    the ghosts near the layer's outer edge sums over only part of their
+    neighbours: ``'order1'`` interpolation's summation densities)."""
+
+    def __init__(self, evaluator: "SPHEvaluator") -> None:
+        self.evaluator = evaluator
+
+    def refresh(self, array_name: str, props: Sequence[str] | None = None) -> None:
+        for pa in self.evaluator.arrays:
+            maker = ghost_maker(pa) if pa.name == array_name else None
+            if maker is not None:
+                maker.refresh(array_name, props)
+
+
 class SPHEvaluator:
     """Compile a list of groups once and evaluate it on demand.
 
@@ -56,6 +75,8 @@ class SPHEvaluator:
         self.acceleration_eval.set_nnps(self.nnps)
         if domain_manager is not None:
             self.acceleration_eval.set_halo(domain_manager)
+        else:
+            self.acceleration_eval.set_halo(_KeptGhosts(self))
 
     def evaluate(self, t: float = 0.0, dt: float = 0.1) -> None:
         """Refresh periodic ghosts (if any) and run the equations once.
