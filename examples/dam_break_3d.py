@@ -132,6 +132,7 @@ import sys
 import numpy as np
 
 from psph.base.kernels import WendlandQuintic
+from psph.base.read_only import writes_only
 from psph.base.utils import get_particle_array
 from psph.codegen.kernel_values import kernel_values
 from psph.solver.probes import PressureProbe, ProbeRecorder, WaterLevelGauge, read_probes
@@ -818,6 +819,8 @@ class DamBreak3D(Scene):
         before = saved_front_arrivals(fluid, FRONT_BEFORE_CONSTANT) or {}
         self.saved_before = {k: t for k, t in before.items() if math.isfinite(t)}
 
+    # (only the stepper-less start of the crossings, RECORDED_AT, is written)
+    @writes_only(fluid=RECORDED_AT)
     def record(self, solver):
         """The leading edge of the water (the smallest fluid x, over the
         ranks), after every step: when the water itself reaches a gauge or

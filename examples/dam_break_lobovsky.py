@@ -83,6 +83,7 @@ import sys
 import numpy as np
 
 from psph.base.kernels import WendlandQuintic
+from psph.base.read_only import reads_only
 from psph.base.reduce_array import parallel_reduce_array
 from psph.solver.probes import PressureProbe, ProbeRecorder, fluid_sums, surface_height
 from psph.solver.scene import Scene, figure
@@ -350,6 +351,7 @@ class DamBreakLobovsky(Scene):
                               for name, z in zip(SENSORS, SENSOR_HEIGHTS)], interval=1e-4)
 
     # -- measurements (collective) -----------------------------------------------------
+    @reads_only
     def record(self, solver):
         fluid = self.particles[0]
         n = fluid.num_real_particles

@@ -76,6 +76,7 @@ import time
 import numpy as np
 
 from psph.base.kernels import WendlandQuintic
+from psph.base.read_only import reads_only
 from psph.base.reduce_array import parallel_reduce_array
 from psph.base.utils import get_particle_array_wcsph
 from psph.solver.history import History
@@ -250,6 +251,7 @@ class EllipticalDrop(Scene):
         sums = parallel_reduce_array(np.array([np.sum(m * y * y), np.sum(m)]), "sum")
         return float(parallel_reduce_array(ymax, "max")), float(sums[0] / sums[1])
 
+    @reads_only
     def record(self, solver):
         ymax, y2 = self._measure()
         if not self.history:

@@ -89,6 +89,7 @@ import time
 import numpy as np
 
 from psph.base.kernels import QuinticSpline
+from psph.base.read_only import reads_only
 from psph.base.reduce_array import parallel_reduce_array
 from psph.base.utils import get_particle_array_wcsph
 from psph.solver.application import KERNELS
@@ -417,6 +418,7 @@ class HydrostaticTank(Scene):
             "profile": {"y": yp.tolist(), "p": p_line.tolist()},
         }
 
+    @reads_only
     def record(self, solver):
         noise, noise_lin, offset, vrel, outside = self._quick_figures()
         self.history.append((solver.t, noise, noise_lin, offset, vrel, outside))

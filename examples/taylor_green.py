@@ -70,6 +70,7 @@ import numpy as np
 
 from psph.base.kernels import QuinticSpline
 from psph.base.nnps import DomainManager
+from psph.base.read_only import reads_only
 from psph.base.reduce_array import parallel_reduce_array
 from psph.base.utils import get_particle_array
 from psph.solver.history import History
@@ -343,6 +344,7 @@ class TaylorGreen(Scene):
         ]
 
     # -- diagnostics -------------------------------------------------------------------
+    @reads_only
     def record(self, solver):
         fluid = self.particles[0]
         n = fluid.num_real_particles

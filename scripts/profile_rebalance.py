@@ -80,6 +80,7 @@ def main() -> None:
     from profile_dam_break import load_scene
 
     import psph.parallel.load_balance as lb
+    from psph.base.read_only import reads_only
 
     app = load_scene(args.example)(fname="profile_rebalance")
     app.setup(args.argv + ["--max-steps", "1000000"])
@@ -116,7 +117,7 @@ def main() -> None:
     def pre_step(_: Any) -> None:
         marks.append(CLOCK[0]())
 
-    def post_step(_: Any) -> None:
+    def force_rebalance() -> None:
         k = due.get(solver.iteration)
         if k is None:
             return
@@ -149,11 +150,19 @@ def main() -> None:
         every.append(CLOCK[0]() - t0)
 
     balancer._rebalance = timed_rebalance
-    # (clocks only: the domain update may carry what the plan says)
-    pre_step.psph_reads_only = True  # type: ignore[attr-defined]
-    post_step.psph_reads_only = True  # type: ignore[attr-defined]
-    solver.add_pre_step_callback(pre_step)
-    solver.add_post_step_callback(post_step)
+    # The forced rebalance runs right after the balancer's own check, where a
+    # rebalance of a run falls (a post-step callback moving particles could
+    # not be declared read-only); the clock only reads, so the domain
+    # update stays cut to what the plan says.
+    checked = balancer.after_step
+
+    def after_step(*a: Any, **k: Any) -> Any:
+        result = checked(*a, **k)
+        force_rebalance()
+        return result
+
+    balancer.after_step = after_step  # type: ignore[method-assign]
+    solver.add_pre_step_callback(reads_only(pre_step))
     solver.max_steps = args.warmup + args.rebalances * (args.gap + 1) + 2
     solver.solve(show_progress=False)
     # step i (1-based) runs from marks[i-1] to marks[i]; a rebalance after

@@ -11,7 +11,9 @@ import sys
 
 import numpy as np
 import pytest
+from example_helpers import load_example
 
+from psph.base.read_only import CallbackWriteError, reads_only, writes_only
 from psph.parallel.communicator import get_communicator
 from psph.parallel.testing import assert_all_ranks, shared_tempdir
 from psph.solver import io
@@ -356,7 +358,7 @@ def test_halo_exchanges_per_step(wall, refreshes):
                       f"{ae.plan.refreshes}"])
 
 
-def _copies_after_each_update(wall, steps=6, callback=None, app=None):
+def _copies_after_each_update(wall, steps=6, callback=None, app=None, post_step=None):
     """Run the dam break (or ``app``, set up) on the ranks and, after each
     domain update that kept the halos, compare every copy's halo properties
     with what a refresh of every one of them gives: problems, and the
@@ -371,6 +373,8 @@ def _copies_after_each_update(wall, steps=6, callback=None, app=None):
     solver, pm = app.solver, app.solver.parallel_manager
     if callback is not None:
         solver.add_pre_step_callback(callback)
+    if post_step is not None:
+        solver.add_post_step_callback(post_step)
     problems, carried, still = [], {}, set()
     update = pm.update
 
@@ -451,6 +455,138 @@ def test_a_users_callback_makes_every_domain_update_refresh_everything():
     if "m" not in seen.get("fluid", set()) or "h" not in seen.get("fluid", set()):
         problems.append(f"the updates carried {seen}")
     assert_all_ranks(get_communicator(), problems)
+
+
+def _max_density(solver):
+    """A history recorder's read: the largest fluid density over the ranks."""
+    fluid = next(pa for pa in solver.particles if pa.name == "fluid")
+    n = fluid.num_real_particles
+    return get_communicator().allreduce(float(np.max(fluid.rho[:n], initial=0.0)), "max")
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("where", ["pre", "post"])
+def test_a_callback_declared_read_only_keeps_the_cut_refresh_and_the_copies_equal_their_originals(
+        where):
+    """A history recorder declared read-only (@reads_only), before or after
+    the step, leaves the domain updates cut to what a step leaves stale
+    (the carried sets of a run without callbacks), and after every update
+    the copies equal a refresh of every halo property bit for bit."""
+    history = []
+
+    @reads_only
+    def recorder(solver):
+        history.append((solver.t, _max_density(solver)))
+
+    problems, seen, still = _copies_after_each_update(
+        "dynamic", **({"callback": recorder} if where == "pre" else {"post_step": recorder}))
+    expected = {"fluid": {"rho", "u", "v", "x", "y"}, "boundary": {"rho"}}
+    if seen != expected:
+        problems.append(f"the updates carried {seen}, expected {expected}")
+    if still != {"boundary"}:
+        problems.append(f"the skin test skipped {still}, expected the walls")
+    if len(history) != 6:
+        problems.append(f"the recorder ran {len(history)} times in 6 steps")
+    assert_all_ranks(get_communicator(), problems)
+
+
+@pytest.mark.mpi
+def test_a_callback_declaring_what_it_writes_has_those_properties_refreshed():
+    """A post-step callback declared to write the fluid's m (and nothing
+    else, @writes_only) makes every update carry m too (not h: nothing
+    writes it), and the copies get it: they equal a full refresh after
+    every update."""
+    @writes_only(fluid=["m"])
+    def heavier(solver):
+        for pa in solver.particles:
+            if pa.name == "fluid":
+                pa.properties["m"][:pa.num_real_particles] *= 1.0 + 1e-9
+
+    problems, seen, still = _copies_after_each_update("dynamic", post_step=heavier)
+    expected = {"fluid": {"m", "rho", "u", "v", "x", "y"}, "boundary": {"rho"}}
+    if seen != expected:
+        problems.append(f"the updates carried {seen}, expected {expected}")
+    assert_all_ranks(get_communicator(), problems)
+
+
+@pytest.mark.mpi
+def test_ranks_whose_callbacks_declare_different_writes_all_refresh_everything():
+    """Rank 0's post-step callback declares it writes the fluid's m, the
+    others' that they only read: the ranks agree on refreshing every halo
+    property (a cut that differed between ranks would mismatch the
+    messages), and the copies equal a full refresh."""
+    def heavier(solver):
+        if get_communicator().rank == 0:
+            for pa in solver.particles:
+                if pa.name == "fluid":
+                    pa.properties["m"][:pa.num_real_particles] *= 1.0 + 1e-9
+
+    declared = writes_only(fluid=["m"])(heavier) if get_communicator().rank == 0 else \
+        reads_only(lambda solver: None)
+    problems, seen, still = _copies_after_each_update("dynamic", post_step=declared)
+    if still or "h" not in seen.get("fluid", set()):
+        problems.append(f"the updates carried {seen}, the skin test skipped {still}")
+    assert_all_ranks(get_communicator(), problems)
+
+
+@pytest.mark.mpi
+def test_a_scenes_recorder_and_probes_keep_the_cut_refresh():
+    """The Lobovsky dam break records its history every step (its
+    ``record``, @reads_only) and samples pressure probes (psph's
+    ProbeRecorder): its domain updates stay cut, and the copies equal a
+    full refresh after every update."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    app = load_example("dam_break_lobovsky").DamBreakLobovsky(fname="lobovsky")
+    app.setup(["-q", "--no-plot", "-d", os.path.join(base, "lobovsky"), "--dx", "0.03",
+               "--max-steps", "2", "--disable-output"])
+    problems, seen, _ = _copies_after_each_update("dynamic", app=app)
+    solver = app.solver
+    names = [getattr(cb, "__qualname__", repr(cb)) for cb in solver.post_step_callbacks]
+    if not any("record" in n for n in names) or not any("after_step" in n for n in names):
+        problems.append(f"post-step callbacks {names}: the recorder or the probes missing")
+    if solver.parallel_manager._stale is None:
+        problems.append("the domain updates were not cut")
+    if not seen or any({"h", "m"} & props for props in seen.values()):
+        problems.append(f"the updates carried {seen}")
+    if len(app.history) < 8:
+        problems.append(f"{len(app.history)} history rows after 8 steps")
+    assert_all_ranks(comm, problems)
+
+
+@pytest.mark.mpi
+def test_a_callback_declared_read_only_that_writes_is_refused_naming_it_and_the_array():
+    """A post-step callback declared read-only that writes the fluid's u
+    stops the run on every rank with an error naming the callback, the
+    array and the property; the particles are writable again afterwards."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    app = dam_break_app()(fname="dam_break")
+    app.setup(["-q", "--no-plot", "-d", os.path.join(base, "refused"), "--dx", "0.04",
+               "--max-steps", "2", "--disable-output"])
+
+    @reads_only
+    def sneaky_damping(solver):
+        fluid = solver.particles[0]
+        fluid.u[:] *= 0.5
+
+    app.solver.add_post_step_callback(sneaky_damping)
+    problems = []
+    try:
+        app.run()
+        problems.append("the run was not stopped")
+    except CallbackWriteError as exc:
+        text = str(exc)
+        for part in ("sneaky_damping", "property 'u' of particle array 'fluid'",
+                     "@reads_only", "fluid.u[:] *= 0.5"):
+            if part not in text:
+                problems.append(f"{part!r} not in the message: {text}")
+    locked = [f"{pa.name}.{p}" for pa in app.solver.particles
+              for p, a in list(pa.properties.items()) + list(pa.constants.items())
+              if not a.flags.writeable]
+    if locked:
+        problems.append(f"left read-only: {locked}")
+    assert_all_ranks(comm, problems)
 
 
 class ReadsQ2(Equation):

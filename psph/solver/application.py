@@ -61,6 +61,7 @@ import numpy as np
 
 from ..base import kernels as kernels_module
 from ..base.particle_array import ParticleArray
+from ..base.read_only import reads_only
 from ..parallel.communicator import Communicator, SerialCommunicator, get_communicator
 from ..parallel.guard import guard_from_start as _guard_from_start
 from . import io
@@ -360,11 +361,11 @@ def _interrupt_between_steps(solver: Solver) -> Iterator[None]:
         caught.append(signum)
         raise KeyboardInterrupt
 
+    @reads_only
     def raise_if_caught(solver: Any) -> None:
         if caught:
             raise KeyboardInterrupt
 
-    raise_if_caught.psph_reads_only = True  # type: ignore[attr-defined]
 
     signal.signal(signal.SIGINT, handler)
     solver.pre_step_callbacks.insert(0, raise_if_caught)

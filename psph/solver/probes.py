@@ -71,6 +71,7 @@ from typing import Any, Iterable, Sequence, cast
 
 import numpy as np
 
+from ..base.read_only import reads_only
 from ..codegen.kernel_values import kernel_values
 
 logger = logging.getLogger("psph")
@@ -643,15 +644,16 @@ class ProbeRecorder:
     def _slot(self, t: float) -> int:
         return math.floor(t / self.interval + 1e-9)
 
+    @reads_only
     def after_step(self, solver: Any) -> None:
-        """Sample if this step crossed a multiple of the interval (collective)."""
+        """Sample if this step crossed a multiple of the interval (collective).
+        Only reads the particles (enforced): under MPI the domain updates stay
+        cut to what a step leaves stale."""
         t = float(solver.t)
         due = self.interval == 0 or self._slot(t) > self._slot(self._last_t)
         self._last_t = t
         if due:
             self.sample(solver)
-
-    after_step.psph_reads_only = True  # type: ignore[attr-defined]
 
     def measure(self, solver: Any) -> list[float]:
         """The probes' readings now, in column order (collective under MPI)."""

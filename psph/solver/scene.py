@@ -10,6 +10,7 @@ told not to. :class:`Scene` does that bookkeeping, so that an example only
 says what it measures::
 
     class MyScene(Scene):
+        @reads_only
         def record(self, solver):
             self.history.append((solver.t, max_speed(self.particles)))
 
@@ -97,7 +98,9 @@ class Scene(Application):
     def record(self, solver: Any) -> None:
         """Append this moment's diagnostics to :attr:`history` (at the start
         and after every step; collective reductions are allowed). Nothing by
-        default."""
+        default. A record that only reads the particles should say so with
+        :func:`~psph.base.read_only.reads_only` (enforced): under MPI the
+        run then refreshes on the copies only what its steps leave stale."""
 
     def setup(self, argv: Sequence[str] | None = None) -> None:
         # A history from set-up on, so that a solver driven without
@@ -110,12 +113,19 @@ class Scene(Application):
 
     def _add_callbacks(self, obj: Any, base: type) -> None:
         super()._add_callbacks(obj, base)
-        # A scene that records nothing needs no post-step callback, which
-        # would cost the solver a second health check every step.
         cls = type(self)
-        if obj is self and cls.record is Scene.record and cls.post_step is Scene.post_step:
+        if obj is self and cls.post_step is Scene.post_step:
             assert self.solver is not None
-            self.solver.post_step_callbacks.remove(self.post_step)
+            callbacks = self.solver.post_step_callbacks
+            at = callbacks.index(self.post_step)
+            if cls.record is Scene.record:
+                # A scene that records nothing needs no post-step callback,
+                # which would cost the solver a second health check every step.
+                del callbacks[at]
+            else:
+                # The record itself, so that its declaration (@reads_only)
+                # is what the solver sees.
+                callbacks[at] = self.record
 
     def run(self, argv: Sequence[str] | None = None) -> None:
         """Set up if needed, record the initial state, run, and time it."""

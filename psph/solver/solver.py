@@ -31,6 +31,7 @@ import math
 import os
 import sys
 import time
+import zlib
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
@@ -40,6 +41,7 @@ from ..base.kernels import CubicSpline
 from ..base.nnps import LinkedListNNPS
 from ..base.particle_array import ParticleArray
 from ..base.protocols import HaloRefresher, Kernel, NeighbourSearch
+from ..base.read_only import run_callbacks, union_of_writes
 from ..base.reduce_array import reducing_with
 from ..parallel.communicator import Communicator, SerialCommunicator
 from ..parallel.load_balance import LoadBalancer
@@ -105,6 +107,13 @@ def _say_no_effect(call: str, setting: str) -> None:
     """Say that PySPH's ``call`` changes nothing, and why
     (:data:`OUTPUT_SETTINGS_WITHOUT_EFFECT`)."""
     logger.info("psph: %s changes nothing: %s", call, OUTPUT_SETTINGS_WITHOUT_EFFECT[setting])
+
+
+def _writes_key(stale: dict[str, set[str]]) -> int:
+    """A number that is the same on two ranks when their ``stale`` sets are
+    (CRC-32 of their sorted listing)."""
+    listing = ";".join(f"{k}:{','.join(sorted(v))}" for k, v in sorted(stale.items()))
+    return zlib.crc32(listing.encode())
 
 
 class SolverSettingsError(ValueError):
@@ -835,8 +844,8 @@ class Solver:
         ae.take_pass_seconds()
         comm = self.comm
         while not self._done():
-            for cb in self.pre_step_callbacks:
-                cb(self)
+            if self.pre_step_callbacks:
+                run_callbacks(self.pre_step_callbacks, self.particles, self)
             # The step's own work, waits in collectives left out, is the
             # load the balancer measures.
             step_start, comm_start = time.perf_counter(), comm.comm_time
@@ -857,8 +866,7 @@ class Solver:
             if self.reorder_freq > 0 and self.iteration % self.reorder_freq == 0:
                 self.reorder_particles()
             if self.post_step_callbacks:
-                for cb in self.post_step_callbacks:
-                    cb(self)
+                run_callbacks(self.post_step_callbacks, self.particles, self)
                 self.check_health(when="after the post-step callbacks", remove_leaving=True)
             just_wrote = False
             if self._output_due(previous_t):
@@ -874,36 +882,52 @@ class Solver:
         if progress is not None:
             progress.close()
 
-    def _writes_only_what_the_plan_says(self) -> bool:
-        """Whether every step writes only what the compiled plan says
-        (:attr:`~psph.codegen.plan.ModulePlan.stale_at_update`): no Python
-        among the groups, psph's own integrator (a user's ``one_timestep``
-        may write anything) and no callback of the user's. psph's own
-        callbacks that only read carry ``psph_reads_only``."""
+    def _step_writes(self) -> tuple[dict[str, set[str]], dict[str, set[str]]] | None:
+        """What every step can leave stale on the MPI copies and what it can
+        write, per array, when every step writes only what the compiled plan
+        (:attr:`~psph.codegen.plan.ModulePlan.stale_at_update`,
+        :attr:`~psph.codegen.plan.ModulePlan.written`) and the callbacks'
+        declarations (:func:`psph.base.read_only.reads_only`,
+        :func:`~psph.base.read_only.writes_only`: enforced) say; None when
+        something may write anything: Python among the groups, a user's
+        integrator class (its ``one_timestep``) or a callback that declares
+        nothing."""
         plan = self._ae.plan
         if plan.stale_at_update is None:
-            return False
+            return None
         if not type(self._integ).__module__.startswith("psph."):
-            return False
+            return None
         callbacks = list(self.pre_step_callbacks) + list(self.post_step_callbacks) + \
             list(getattr(self._integ, "post_stage_callbacks", []))
-        return all(getattr(cb, "psph_reads_only", False) for cb in callbacks)
+        declared = union_of_writes(callbacks)
+        if declared is None:
+            return None
+        stale = {k: set(v) for k, v in plan.stale_at_update.items()}
+        written = {k: set(v) for k, v in plan.written.items()}
+        for name, props in declared.items():
+            stale.setdefault(name, set()).update(props)
+            written.setdefault(name, set()).update(props)
+        return stale, written
 
     def _narrow_domain_updates(self) -> None:
         """Let the MPI halos' domain update refresh only what a step can leave
         stale on the copies, and test only the arrays a step can move
         (:meth:`psph.parallel.manager.ParallelManager.set_step_writes`), when
-        every step writes only what the plan says; else everything, as
-        before. The ranks agree (one allreduce per run): a callback added on
-        some ranks only must not give them different refreshes."""
+        every step writes only what the plan and the callbacks' declarations
+        say (:meth:`_step_writes`); else everything, as before. The ranks
+        agree (one allreduce per run): a callback added on some ranks only,
+        or declared differently, must not give them different refreshes."""
         pm = self.parallel_manager
         if pm is None:
             return
-        narrow = self._writes_only_what_the_plan_says()
-        narrow = bool(self.comm.allreduce(int(narrow), "min"))
-        plan = self._ae.plan
-        if narrow:
-            pm.set_step_writes(plan.stale_at_update, plan.written)
+        writes = self._step_writes()
+        # [narrow, key, -key] reduced by min: all narrow, and the same key
+        # (min key == max key) on every rank
+        key = _writes_key(writes[0]) if writes is not None else 0
+        agreed = np.asarray(self.comm.allreduce(
+            np.array([int(writes is not None), key, -key], dtype=np.int64), "min"))
+        if writes is not None and agreed[0] == 1 and agreed[1] == -agreed[2]:
+            pm.set_step_writes(*writes)
         else:
             pm.set_step_writes(None, None)
 

@@ -38,6 +38,7 @@ import numpy as np
 from ..base import reduce_array
 from ..base._scan import finite_range
 from ..base.protocols import HaloRefresher, Kernel, NeighbourSearch
+from ..base.read_only import run_callbacks
 from ..base.reduce_array import parallel_reduce_array
 from .acceleration_eval import AccelerationEval
 
@@ -207,8 +208,8 @@ class Integrator:
         """Call the post-stage callbacks with the time reached by the stage."""
         if self.post_stage_callbacks:
             self.flush_domain()  # callbacks may look at the copies
-        for cb in self.post_stage_callbacks:
-            cb(self.t + stage_dt, self.dt, stage)
+            run_callbacks(self.post_stage_callbacks, self.particles, self.t + stage_dt,
+                          self.dt, stage)
 
     def initial_acceleration(self, t: float, dt: float) -> None:
         """Evaluate accelerations before the first step (for PEC)."""
