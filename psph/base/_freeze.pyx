@@ -12,30 +12,39 @@ array that was read-only before stays so.
 """
 
 cimport numpy as cnp
+from cpython.dict cimport PyDict_Next
+from cpython.object cimport PyObject
+
+cdef extern from "numpy/arrayobject.h":
+    bint PyArray_Check(PyObject* obj)
 
 cnp.import_array()
 
 
-cdef inline void _freeze_into(dict arrays, object keep, list frozen):
-    cdef cnp.ndarray a
-    for name, arr in arrays.items():
-        if keep is not None and name in keep:
+cdef inline void _freeze_into(dict arrays, object keep, list frozen) noexcept:
+    # (PyDict_Next: no view object, no iterator, no tuple an item)
+    cdef Py_ssize_t pos = 0
+    cdef PyObject* key
+    cdef PyObject* value
+    cdef object arr
+    while PyDict_Next(arrays, &pos, &key, &value):
+        if not PyArray_Check(value) or not \
+                (cnp.PyArray_FLAGS(<cnp.ndarray>value) & cnp.NPY_ARRAY_WRITEABLE):
             continue
-        if not isinstance(arr, cnp.ndarray):
+        if keep is not None and <object>key in keep:
             continue
-        a = <cnp.ndarray>arr
-        if cnp.PyArray_FLAGS(a) & cnp.NPY_ARRAY_WRITEABLE:
-            cnp.PyArray_CLEARFLAGS(a, cnp.NPY_ARRAY_WRITEABLE)
-            frozen.append(a)
+        cnp.PyArray_CLEARFLAGS(<cnp.ndarray>value, cnp.NPY_ARRAY_WRITEABLE)
+        arr = <object>value
+        frozen.append(arr)
 
 
 def freeze(list particles, dict writable):
     """Clear the writeable flag of every property and constant array of the
     ``particles`` (ParticleArrays), except the properties and constants
     ``writable`` names per array name. Returns the arrays whose flag this cleared (for
-    :func:`thaw`) and each array's state, ``(version, number of real
-    particles, number of properties, number of constants)``, for
-    :func:`changed`."""
+    :func:`thaw`) and each array's state, its version, number of real
+    particles, number of properties and number of constants (four numbers
+    an array, flat), for :func:`changed`."""
     cdef list frozen = []
     cdef list states = []
     cdef dict d, props, consts
@@ -46,7 +55,10 @@ def freeze(list particles, dict writable):
         keep = writable.get(d["name"]) if writable else None
         _freeze_into(props, keep, frozen)
         _freeze_into(consts, keep, frozen)
-        states.append((d["_version"], d["num_real_particles"], len(props), len(consts)))
+        states.append(d["_version"])
+        states.append(d["num_real_particles"])
+        states.append(len(props))
+        states.append(len(consts))
     return frozen, states
 
 
@@ -63,10 +75,13 @@ def changed(list particles, list states):
     one :func:`freeze` took (its arrays replaced, resized or reordered, its
     count of real particles, properties or constants changed), or -1."""
     cdef dict d
-    cdef Py_ssize_t i
+    cdef Py_ssize_t i, k
     for i in range(len(particles)):
         d = <dict>particles[i].__dict__
-        if states[i] != (d["_version"], d["num_real_particles"], len(<dict>d["properties"]),
-                         len(<dict>d["constants"])):
+        k = 4 * i
+        if <Py_ssize_t>states[k] != <Py_ssize_t>d["_version"] or \
+                <Py_ssize_t>states[k + 1] != <Py_ssize_t>d["num_real_particles"] or \
+                <Py_ssize_t>states[k + 2] != len(<dict>d["properties"]) or \
+                <Py_ssize_t>states[k + 3] != len(<dict>d["constants"]):
             return i
     return -1
