@@ -17,7 +17,9 @@ then alternates blocks of ``--block`` steps between:
 Per way, per rank: the median over the blocks of the mean step (wall clock,
 from one pre-step call to the next; each block's first step left out),
 in microseconds, of it the post-step callbacks' time (the check of the
-declaration included), and the halo refresh's bytes per update. Then, in place,
+declaration included; and of that the time outside the communicator's
+calls, the waits for the other ranks left out), and the halo refresh's
+bytes per update. Then, in place,
 what the declaration's check costs per callback call: the scene's arrays
 made read-only and writable again around a call that does nothing, against
 the bare call (median of ``--rounds`` rounds of 2000 calls).
@@ -64,17 +66,20 @@ def main() -> None:
         shutil.rmtree(out, ignore_errors=True)
 
 
-def timed(cb: Any, seconds: list[float], declare: bool) -> Any:
-    """``cb`` behind a function that adds its seconds to ``seconds[0]`` and
-    declares what ``cb`` does (``declare``) or nothing."""
+def timed(cb: Any, seconds: list[float], declare: bool, comm: Any) -> Any:
+    """``cb`` behind a function that adds its seconds to ``seconds[0]`` (and
+    those outside the communicator's calls to ``seconds[1]``) and declares
+    what ``cb`` does (``declare``) or nothing."""
     from psph.base.read_only import declared_writes, writes_only
 
     def clocked(*a: Any) -> Any:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), comm.comm_time
         try:
             return cb(*a)
         finally:
-            seconds[0] += time.perf_counter() - t0
+            wall = time.perf_counter() - t0
+            seconds[0] += wall
+            seconds[1] += wall - (comm.comm_time - c0)
     return writes_only(declared_writes(cb))(clocked) if declare else clocked
 
 
@@ -97,9 +102,9 @@ def measure(app: Any, out: str, args: argparse.Namespace) -> None:
     if not own or any(declared_writes(cb) is None for cb in own):
         raise SystemExit(f"bench_read_only_callbacks: the scene's post-step callbacks "
                          f"{names} are not all declared")
-    in_callbacks = [0.0]
-    ways = {"declared": [timed(cb, in_callbacks, True) for cb in own],
-            "undeclared": [timed(cb, in_callbacks, False) for cb in own]}
+    in_callbacks = [0.0, 0.0]
+    ways = {"declared": [timed(cb, in_callbacks, True, comm) for cb in own],
+            "undeclared": [timed(cb, in_callbacks, False, comm) for cb in own]}
     marks: list[float] = []
 
     @reads_only
@@ -109,6 +114,7 @@ def measure(app: Any, out: str, args: argparse.Namespace) -> None:
     solver.pre_step_callbacks.append(mark)
     steps: dict[str, list[float]] = {w: [] for w in ways}
     calls: dict[str, list[float]] = {w: [] for w in ways}
+    busy: dict[str, list[float]] = {w: [] for w in ways}
     sent: dict[str, list[int]] = {w: [] for w in ways}
     cut: dict[str, bool] = {}
     for b in range(args.blocks):
@@ -116,7 +122,7 @@ def measure(app: Any, out: str, args: argparse.Namespace) -> None:
         for way in order:
             solver.post_step_callbacks[:] = ways[way]
             del marks[:]
-            in_callbacks[0] = 0.0
+            in_callbacks[:] = [0.0, 0.0]
             comm.barrier()
             solver.max_steps = solver.iteration + args.block + 1
             solver.solve()  # (agrees on the cut at its start, as a run does)
@@ -126,6 +132,7 @@ def measure(app: Any, out: str, args: argparse.Namespace) -> None:
             d = [t1 - t0 for t0, t1 in zip(marks[1:], marks[2:])]
             steps[way].append(statistics.mean(d) * 1e6)
             calls[way].append(in_callbacks[0] / (args.block + 1) * 1e6)
+            busy[way].append(in_callbacks[1] / (args.block + 1) * 1e6)
     solver.post_step_callbacks[:] = own
     # the declaration's check alone, on these arrays
     particles = solver.particles
@@ -148,17 +155,19 @@ def measure(app: Any, out: str, args: argparse.Namespace) -> None:
     mine = ({w: statistics.median(v) for w, v in steps.items()},
             {w: int(statistics.median(v)) for w, v in sent.items()}, cut,
             statistics.median(held) - statistics.median(bare),
-            {w: statistics.median(v) for w, v in calls.items()})
+            {w: statistics.median(v) for w, v in calls.items()},
+            {w: statistics.median(v) for w, v in busy.items()})
     everyone = comm.gather(mine)
     if comm.rank == 0:
         assert everyone is not None
         print(f"{comm.size} ranks, {args.blocks} blocks of {args.block} steps per way after "
               f"{args.warmup} steps; post-step callbacks: {', '.join(names)}")
         print("per rank: us per step (median of the blocks' means), of it in the "
-              "post-step callbacks, bytes a refresh sends, cut")
+              "post-step callbacks (and of that outside MPI calls), bytes a refresh "
+              "sends, cut")
         for way in ways:
-            cells = "  ".join(f"{e[0][way]:9.1f} {e[4][way]:9.1f} {e[1][way]:7d} "
-                              f"{str(e[2][way]):5s}" for e in everyone)
+            cells = "  ".join(f"{e[0][way]:9.1f} {e[4][way]:8.1f} ({e[5][way]:8.1f}) "
+                              f"{e[1][way]:7d} {str(e[2][way]):5s}" for e in everyone)
             print(f"{way:10s} {cells}")
         ratio = "  ".join(f"{e[0]['declared'] / e[0]['undeclared']:9.4f}" for e in everyone)
         print(f"declared / undeclared   {ratio}")
