@@ -63,6 +63,7 @@ From an application::
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -327,6 +328,16 @@ def _images(coords: np.ndarray, periodic: Sequence[float | None], dim: int) -> n
     return coords
 
 
+@functools.lru_cache(maxsize=None)
+def _cell_offsets(dim: int) -> np.ndarray:
+    """The offsets of the 3^dim cells around a cell (and itself), one a row
+    (made once: a sample runs every step)."""
+    offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * dim, indexing="ij"), -1)
+    offsets = offsets.reshape(-1, dim)
+    offsets.flags.writeable = False
+    return offsets
+
+
 def _pairs(points: np.ndarray, coords: np.ndarray, cell: float, dim: int
            ) -> tuple[np.ndarray, np.ndarray]:
     """Candidate (point, particle row) pairs: the particles in the cells of
@@ -336,16 +347,23 @@ def _pairs(points: np.ndarray, coords: np.ndarray, cell: float, dim: int
     pc = np.floor(points[:, :dim] / cell).astype(np.int64)
     lo = pc.min(axis=0) - 1
     shape = pc.max(axis=0) + 2 - lo
-    # a box around the points first: cheap, and most particles are far
-    inside = np.all((coords >= lo * cell) & (coords < (lo + shape) * cell), axis=1)
+    # a box around the points first: cheap, and most particles are far (axis
+    # by axis: numpy's all() along a row of two or three is some 50 times
+    # slower than these few passes over columns)
+    low, high = lo * cell, (lo + shape) * cell
+    inside = (coords[:, 0] >= low[0]) & (coords[:, 0] < high[0])
+    for a in range(1, dim):
+        inside &= (coords[:, a] >= low[a]) & (coords[:, a] < high[a])
     rows = np.flatnonzero(inside)
-    qc = np.clip(np.floor(coords[rows] / cell).astype(np.int64) - lo, 0, shape - 1)
+    if rows.size == 0:  # (a dry probe: no particle near any point)
+        return rows, rows
+    qc = np.minimum(np.maximum(np.floor(coords[rows] / cell).astype(np.int64) - lo, 0),
+                    shape - 1)
     keys = np.ravel_multi_index(tuple(qc.T), tuple(shape))
     order = np.argsort(keys, kind="stable")
     rows, keys = rows[order], keys[order]
     # the 3^dim cells around each point, as keys
-    offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * dim, indexing="ij"), -1)
-    offsets = offsets.reshape(-1, dim)
+    offsets = _cell_offsets(dim)
     around = (pc - lo)[:, None, :] + offsets[None, :, :]
     near = np.ravel_multi_index(tuple(around.reshape(-1, dim).T), tuple(shape))
     start = np.searchsorted(keys, near, side="left")
@@ -379,6 +397,8 @@ def fluid_sums(points: np.ndarray, arrays: Iterable[Any], kernel: Any, dim: int,
         reach = kernel.radius_scale * float(h.max())
         coords = _images(np.stack([props[ax][:n] for ax in axes], axis=1), periodic, dim)
         point, row = _pairs(points, coords, reach, dim)
+        if point.size == 0:
+            continue
         d = points[point, :dim] - coords[row]
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
         j = row % n
