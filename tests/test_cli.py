@@ -114,3 +114,21 @@ def test_plot_by_a_vector_property_says_so(tmp_path, capsys):
                  "-o", str(tmp_path / "v.png")]) == 1
     err = capsys.readouterr().err
     assert "'moment'" in err and "v_0.hdf5" in err and "several values per particle" in err
+
+
+def test_view_into_a_closed_pipe_is_quiet(run_dir):
+    """``psph view FILE | head``: the reader leaves early. psph said
+    "psph view: 'FILE': [Errno 32] Broken pipe", as if the file were bad."""
+    import subprocess
+    import sys
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before psph writes a byte
+    try:
+        run = subprocess.run([sys.executable, "-m", "psph.tools.cli", "view",
+                              str(run_dir / "patch_10.hdf5")], stdout=write_end,
+                             stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write_end)
+    assert run.returncode == 141, run.stderr
+    assert run.stderr == ""

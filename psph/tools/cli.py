@@ -168,7 +168,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)  # the script's own errors are its own
     from ..solver.io import OutputFileError
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # (a reader that went away is seen here, not at exit)
+        return status
+    except BrokenPipeError:
+        # ``psph view FILE | head``: the reader has what it wanted. It said
+        # "psph view: 'FILE': [Errno 32] Broken pipe", as if the file were bad.
+        # Python's flush at exit must not fail again on the closed pipe.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # (128 + SIGPIPE, as a shell shows a tool that SIGPIPE ended)
     except (OSError, OutputFileError) as exc:
         # A missing, unreadable, damaged or foreign file (or one that cannot
         # be written): one line that names it, unless the traceback is
