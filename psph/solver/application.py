@@ -401,15 +401,48 @@ def _interrupt_between_steps(solver: Solver) -> Iterator[None]:
 
 
     previous = {signum: signal.signal(signum, handler) for signum in handled}
+    if signal.SIGTERM in handled:
+        _RUNS_SIGNALS["handler"] = handler
     solver.pre_step_callbacks.insert(0, raise_if_caught)
     try:
         with _backstop_after_sigterm() if signal.SIGTERM in handled else \
                 contextlib.nullcontext():
             yield
     finally:
+        _RUNS_SIGNALS.pop("handler", None)
         for signum, was in previous.items():
             signal.signal(signum, was)
         solver.pre_step_callbacks.remove(raise_if_caught)
+
+
+#: what the time loop of this process set up for SIGTERM (its handler, the
+#: watcher's wakeup pipe), which a process forked during the run must not keep
+_RUNS_SIGNALS: dict[str, Any] = {}
+
+
+def _drop_the_runs_sigterm_in_a_child() -> None:
+    """A process forked during the run (a worker of a ``multiprocessing``
+    pool that a tool or callback starts) ends on SIGTERM as before, as
+    ``Pool.terminate`` (and the end of a ``with Pool()`` block) expects: it
+    keeps neither psph's handler (which printed a Terminated traceback in
+    each worker) nor the wakeup pipe, whose byte made the parent's watcher
+    end the parent, its run going well, after the grace time."""
+    handler = _RUNS_SIGNALS.pop("handler", None)
+    pipe = _RUNS_SIGNALS.pop("pipe", None)
+    with contextlib.suppress(ValueError):  # (not the main thread: nothing to undo)
+        if handler is not None and signal.getsignal(signal.SIGTERM) is handler:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        if pipe is not None:
+            signal.set_wakeup_fd(-1)
+    if pipe is not None:
+        # (its write end, open in the parent while the run lasts; the read
+        # end the watcher may have closed, and the number be another file's)
+        with contextlib.suppress(OSError):
+            os.close(pipe[1])
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_drop_the_runs_sigterm_in_a_child)
 
 
 #: seconds a process has after SIGTERM to end its run itself (it takes
@@ -457,9 +490,11 @@ def _backstop_after_sigterm(grace: float | None = None) -> Iterator[None]:
         os._exit(128 + signal.SIGTERM)
 
     threading.Thread(target=watch, name="psph-sigterm-backstop", daemon=True).start()
+    _RUNS_SIGNALS["pipe"] = (read_end, write_end)
     try:
         yield
     finally:
+        _RUNS_SIGNALS.pop("pipe", None)
         signal.set_wakeup_fd(-1)
         os.close(write_end)
 
@@ -1006,13 +1041,16 @@ class Application:
             set_parallel_reducer(None)
         else:
             install_parallel_reducer(self.comm)
-        if self.comm.size > 1:
+        # An uncaught exception ends the whole MPI job: this run's ranks, and
+        # for a run on a one-rank communicator inside a larger job (one of
+        # several serial runs, say) the job's, whose other ranks may wait for
+        # this one in their own collectives (the hook of
+        # psph.parallel.guard.guard_from_start, kept).
+        job = self.comm if self.comm.size > 1 else get_communicator()
+        if job.size > 1:
             from ..parallel.guard import install_abort_on_exception
-            if getattr(sys.excepthook, "psph_abort_comm", None) is not self.comm:
-                install_abort_on_exception(self.comm)
-        else:
-            from ..parallel.guard import drop_start_guard
-            drop_start_guard()
+            if getattr(sys.excepthook, "psph_abort_comm", None) is not job:
+                install_abort_on_exception(job)
         # A crash in compiled code (a segmentation fault: an equation that
         # indexes past an array, a C library) prints where Python was, on the
         # rank that crashed, before the process dies (and the launcher ends
@@ -1500,6 +1538,10 @@ class Application:
                          f"the last complete output file is {last} (continue with "
                          f"--restart {last})" if last else "no output file was written")
             exc.psph_reported = True  # type: ignore[attr-defined]
+            self._write_stopped_info(start, _how(exc))
+            raise
+        except BaseException as exc:
+            self._write_stopped_info(start, f"{type(exc).__name__}: {exc}")
             raise
         finally:
             if self.probes is not None:
@@ -1569,8 +1611,25 @@ class Application:
         # read_info on all ranks): none goes on before it is complete.
         self.comm.barrier()
 
+    def _write_stopped_info(self, start: float, why: str) -> None:
+        """A run that stopped (Ctrl-C, SIGTERM, an error) left the info file
+        that set-up wrote: no iteration, no output, as if nothing had run.
+        Rank 0 records how far it got and why it stopped, with no collective
+        (the other ranks may be anywhere); a failure to write (a full disk)
+        leaves the run's own error to say what happened."""
+        s = self.solver
+        if s is None or self.comm.rank != 0:
+            return
+        try:
+            self._write_info_file(s, time.perf_counter() - start, False, [peak_rss_mib()],
+                                  None, None, stopped=why)
+        except Exception:  # noqa: BLE001 - the run's own error goes on
+            logger.debug("psph: could not record the stopped run in %s", self.info_filename,
+                         exc_info=True)
+
     def _write_info_file(self, s: Any, wall: float, completed: bool | None, rss: Any,
-                         per_rank: Any, removed: dict[str, int]) -> None:
+                         per_rank: Any, removed: dict[str, int] | None,
+                         stopped: str | None = None) -> None:
         info = {"fname": self.fname, "output_dir": os.path.abspath(self.output_dir),
                 "t": s.t, "tf": s.tf, "iterations": s.iteration, "wall_time": wall,
                 # (after a restart "wall_time" is the restarted part)
@@ -1580,9 +1639,12 @@ class Application:
                 "completed": bool(s._done()) if completed is None else completed,
                 "cpu_time": wall,
                 "last_output": s.last_output, "peak_rss_mib": rss}
-        if s.out_of_bounds == "remove":
+        if s.out_of_bounds == "remove" and removed is not None:
             # the particles that left the domain (out_of_bounds="remove")
             info["removed"] = removed
+        if stopped is not None:
+            # (a run that stopped before its end: what stopped it)
+            info["stopped"] = stopped
         record = getattr(self, "restart_record", None)
         if record is not None:
             info["restart"] = record
