@@ -906,17 +906,15 @@ class _FailsAtStep3(PeriodicShear):
         return [_Boom()]
 
 
-_TERMINATED_SCRIPT = """
-import os, signal, sys
+#: a script's start and end: the periodic shear wave with the tool ``Kill``
+_SCRIPT_HEAD = """
+import multiprocessing, os, signal, sys, time
 sys.path.insert(0, {tests!r})
 from periodic_app import PeriodicShear
+from psph.solver import application
 from psph.solver.tools import Tool
-
-class Kill(Tool):
-    def pre_step(self, solver):
-        if solver.count == 2:
-            os.kill(os.getpid(), signal.SIGTERM)  # as kill, a batch system's time limit
-
+"""
+_SCRIPT_TAIL = """
 class App(PeriodicShear):
     def create_tools(self):
         return [Kill()]
@@ -925,20 +923,34 @@ App(fname="periodic").run(sys.argv[1:])
 print("not reached")
 """
 
+def _run_script(tmp_path, name, source, *args):
+    """Run ``source`` (a script of :data:`_SCRIPT_HEAD` ... :data:`_SCRIPT_TAIL`)
+    with the scene's options ``args``: the finished process and its output."""
+    import subprocess
+    import sys
+
+    script = tmp_path / name
+    script.write_text(source.format(tests=os.path.dirname(__file__)))
+    run = subprocess.run([sys.executable, str(script), *BASE[:-4], *args,
+                          "-d", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=300)
+    return run, run.stdout + run.stderr
+
+
+_TERMINATED_SCRIPT = _SCRIPT_HEAD + """
+class Kill(Tool):
+    def pre_step(self, solver):
+        if solver.count == 2:
+            os.kill(os.getpid(), signal.SIGTERM)  # as kill, a batch system's time limit
+""" + _SCRIPT_TAIL
+
 
 def test_sigterm_ends_a_serial_run_saying_where_it_stopped(tmp_path):
     """SIGTERM (kill, a batch system's time limit) ended the process at once
     with nothing said: not where it was, nor which output file is complete.
     Now it ends the run as Ctrl-C does, with status 143 (128 + SIGTERM)."""
-    import subprocess
-    import sys
-
-    script = tmp_path / "terminated.py"
-    script.write_text(_TERMINATED_SCRIPT.format(tests=os.path.dirname(__file__)))
-    run = subprocess.run([sys.executable, str(script), *BASE[:-4], "--max-steps", "5",
-                          "--pfreq", "1", "-d", str(tmp_path / "out")],
-                         capture_output=True, text=True, timeout=300)
-    said = run.stdout + run.stderr
+    run, said = _run_script(tmp_path, "terminated.py", _TERMINATED_SCRIPT,
+                            "--max-steps", "5", "--pfreq", "1")
     assert run.returncode == 143, said
     assert "Traceback" not in said and "not reached" not in said
     last = tmp_path / "out" / "periodic_2.hdf5"
@@ -1018,16 +1030,10 @@ def test_sigterm_ends_a_process_whose_main_thread_never_acts_on_it(tmp_path):
     assert "the process ends now" in run.stderr
 
 
-_POOL_SCRIPT = """
-import multiprocessing, os, signal, sys, time
-sys.path.insert(0, {tests!r})
-from periodic_app import PeriodicShear
-from psph.solver import application
-from psph.solver.tools import Tool
-
+_POOL_SCRIPT = _SCRIPT_HEAD + """
 application.SIGTERM_GRACE = 1.0
 
-class Pool(Tool):
+class Kill(Tool):
     def post_step(self, solver):
         if solver.count == 1:
             # (the end of the block terminates the workers: SIGTERM)
@@ -1037,14 +1043,7 @@ class Pool(Tool):
             time.sleep(0.25)  # (longer than the grace, all told)
         else:
             os.kill(os.getpid(), signal.SIGTERM)
-
-class App(PeriodicShear):
-    def create_tools(self):
-        return [Pool()]
-
-App(fname="periodic").run(sys.argv[1:])
-print("not reached")
-"""
+""" + _SCRIPT_TAIL
 
 
 def test_a_pool_of_forked_workers_in_a_run_keeps_sigterm_its_own(tmp_path):
@@ -1055,15 +1054,8 @@ def test_a_pool_of_forked_workers_in_a_run_keeps_sigterm_its_own(tmp_path):
     which ended the parent, its run going well, after the grace time. The
     workers now end as before, the run goes on, and its own SIGTERM still
     ends it saying where."""
-    import subprocess
-    import sys
-
-    script = tmp_path / "pool.py"
-    script.write_text(_POOL_SCRIPT.format(tests=os.path.dirname(__file__)))
-    run = subprocess.run([sys.executable, str(script), *BASE[:-4], "--max-steps", "12",
-                          "--pfreq", "100", "-d", str(tmp_path / "out")],
-                         capture_output=True, text=True, timeout=300)
-    said = run.stdout + run.stderr
+    run, said = _run_script(tmp_path, "pool.py", _POOL_SCRIPT, "--max-steps", "12",
+                            "--pfreq", "100")
     assert "pool [1, 2]" in run.stdout, said
     assert "has not ended within" not in said and "Traceback" not in said, said
     assert "psph: terminated (SIGTERM) at iteration 8, t = " in said, said

@@ -317,19 +317,9 @@ def test_a_rank_that_does_not_interpolate_ends_the_job_not_a_hang(tmp_path):
     """Interpolation over a run's arrays is collective: when one rank never
     calls it, the others do not wait forever (the collective watchdog sees
     the rank that ended and ends the job, naming it)."""
-    import subprocess
-    import sys
-    import textwrap
+    from test_parallel_guard import run_on_two_ranks
 
-    from test_parallel_guard import clean_env
-
-    from psph.parallel.launcher import mpiexec_command
-
-    script = tmp_path / "one_rank.py"
-    script.write_text(textwrap.dedent(ONE_RANK_CALLS))
-    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    text = out.stdout + out.stderr
+    out, text = run_on_two_ranks(tmp_path, "one_rank.py", ONE_RANK_CALLS, timeout=120)
     assert out.returncode != 0, text
     assert "but rank 1 has exited" in out.stderr, text
     assert "not reached" not in out.stdout, text

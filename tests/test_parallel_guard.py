@@ -73,13 +73,19 @@ def clean_env():
     return env
 
 
+def run_on_two_ranks(tmp_path, name, source, timeout):
+    """Run the script ``source`` (dedented) as ``tmp_path/name`` on two MPI
+    ranks, from ``tmp_path``: the finished process and its whole output."""
+    script = tmp_path / name
+    script.write_text(textwrap.dedent(source))
+    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
+                         capture_output=True, text=True, timeout=timeout, cwd=tmp_path)
+    return out, out.stdout + out.stderr
+
+
 @pytest.mark.parametrize("how", sorted(SCRIPTS))
 def test_failure_on_one_rank_ends_the_job(tmp_path, how):
-    script = tmp_path / "fail.py"
-    script.write_text(textwrap.dedent(SCRIPTS[how]))
-    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
-                         capture_output=True, text=True, timeout=30, cwd=tmp_path)
-    text = out.stdout + out.stderr
+    out, text = run_on_two_ranks(tmp_path, "fail.py", SCRIPTS[how], timeout=30)
     assert out.returncode != 0, text
     assert "psph: rank 1 of 2 failed: RuntimeError: boom on purpose" in out.stderr, text
     assert "Traceback" in out.stderr, text
@@ -90,11 +96,7 @@ def test_an_exit_on_one_rank_before_set_up_ends_the_job(tmp_path):
     """MPI starts when psph's application module is imported, so the other
     ranks' watchdog sees a rank that left before it set anything up (it
     used to leave them waiting in MPI's start-up forever)."""
-    script = tmp_path / "leave.py"
-    script.write_text(textwrap.dedent(EXIT_BEFORE_SETUP))
-    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
-                         capture_output=True, text=True, timeout=30, cwd=tmp_path)
-    text = out.stdout + out.stderr
+    out, text = run_on_two_ranks(tmp_path, "leave.py", EXIT_BEFORE_SETUP, timeout=30)
     assert out.returncode != 0, text
     assert "but rank 1 has exited" in out.stderr, text
     assert "not reached" not in out.stdout, text
@@ -124,11 +126,7 @@ def test_post_process_on_ranks_ends_after_rank_0_has_written(tmp_path):
     """PySPH's --post-process stops every rank after post_process, as a
     collective exit: rank 1, done at once, used to end the whole job (MPI
     Abort) while rank 0 was still writing its report."""
-    script = tmp_path / "report.py"
-    script.write_text(textwrap.dedent(POST_PROCESS))
-    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
-                         capture_output=True, text=True, timeout=60, cwd=tmp_path)
-    text = out.stdout + out.stderr
+    out, text = run_on_two_ranks(tmp_path, "report.py", POST_PROCESS, timeout=60)
     assert out.returncode == 0, text
     assert (tmp_path / "report.txt").read_text() == "done", text
     assert "report written" in out.stdout and "not reached" not in out.stdout, text
@@ -151,23 +149,17 @@ def test_serial_guard_reraises():
     assert "Traceback" in msg
 
 
-def test_a_ctrl_c_is_one_line_without_a_traceback():
-    comm = SerialCommunicator()
-    try:
-        raise KeyboardInterrupt
-    except KeyboardInterrupt as exc:
-        msg = failure_message(comm, type(exc), exc, exc.__traceback__)
-    assert msg == "psph: rank 0 of 1 was interrupted (Ctrl-C, SIGINT); the whole job ends"
-
-
-def test_a_sigterm_is_one_line_without_a_traceback():
+@pytest.mark.parametrize("signal_name", ["SIGINT", "SIGTERM"])
+def test_a_ctrl_c_or_sigterm_is_one_line_without_a_traceback(signal_name):
     from psph.solver.application import Terminated
     comm = SerialCommunicator()
     try:
-        raise Terminated
+        raise Terminated if signal_name == "SIGTERM" else KeyboardInterrupt
     except KeyboardInterrupt as exc:
         msg = failure_message(comm, type(exc), exc, exc.__traceback__)
-    assert msg == "psph: rank 0 of 1 was terminated (SIGTERM); the whole job ends"
+    how = "terminated (SIGTERM)" if signal_name == "SIGTERM" else \
+        "interrupted (Ctrl-C, SIGINT)"
+    assert msg == f"psph: rank 0 of 1 was {how}; the whole job ends"
 
 
 #: rank 1 gets SIGTERM at step 2 (as from kill, or mpiexec passing it on)
@@ -223,12 +215,9 @@ def test_sigterm_on_one_rank_ends_the_job_saying_where_it_stopped(tmp_path):
     """SIGTERM ended a rank at once: the launcher said only "Terminated
     (signal 15)". Now the rank says where the run stopped and which output
     file is the last complete one, and ends the job."""
-    script = tmp_path / "terminated.py"
-    script.write_text(textwrap.dedent(SIGTERM_ON_RANK_1).format(
-        tests=os.path.join(ROOT, "tests")))
-    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
-                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    text = out.stdout + out.stderr
+    tests = os.path.join(ROOT, "tests")
+    out, text = run_on_two_ranks(tmp_path, "terminated.py",
+                                 SIGTERM_ON_RANK_1.format(tests=tests), timeout=300)
     assert out.returncode != 0, text
     assert "psph: rank 1 of 2 was terminated (SIGTERM); the whole job ends" in text, text
     assert ("psph: terminated (SIGTERM) at iteration 2, t = " in text
@@ -243,12 +232,10 @@ def test_a_crash_in_a_one_rank_run_inside_a_larger_job_ends_the_job(tmp_path):
     the crashed rank left and the others worked on (or waited for it)."""
     import time
 
-    script = tmp_path / "sweep.py"
-    script.write_text(textwrap.dedent(ONE_RANK_APPS.format(tests=os.path.join(ROOT, "tests"))))
     start = time.monotonic()
-    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
-                         capture_output=True, text=True, timeout=50, cwd=tmp_path)
-    text = out.stdout + out.stderr
+    tests = os.path.join(ROOT, "tests")
+    out, text = run_on_two_ranks(tmp_path, "sweep.py", ONE_RANK_APPS.format(tests=tests),
+                                 timeout=50)
     assert out.returncode != 0, text
     assert "psph: rank 1 of 2 failed: RuntimeError: boom in a one-rank run" in out.stderr, text
     assert "not reached" not in out.stdout, text

@@ -80,23 +80,6 @@ class RankPartInterpolationWarning(UserWarning):
     are not a serial run's."""
 
 
-class InterpolateFunction(Equation):
-    r"""Shepard interpolation:
-    :math:`f_i = \sum_j f_j W_{ij} / \sum_j W_{ij}` (0 where no source is near)."""
-
-    def initialize(self, d_idx, d_prop, d_number_density):
-        d_prop[d_idx] = 0.0
-        d_number_density[d_idx] = 0.0
-
-    def loop(self, d_idx, s_idx, s_temp_prop, d_prop, d_number_density, WIJ):
-        d_number_density[d_idx] += WIJ
-        d_prop[d_idx] += WIJ * s_temp_prop[s_idx]
-
-    def post_loop(self, d_idx, d_prop, d_number_density):
-        if d_number_density[d_idx] > 1e-12:
-            d_prop[d_idx] /= d_number_density[d_idx]
-
-
 class _ShepardSums(Equation):
     r"""The two sums of :class:`InterpolateFunction` without its division:
     :math:`\sum_j f_j W_{ij}` and :math:`\sum_j W_{ij}` (added over the
@@ -109,6 +92,15 @@ class _ShepardSums(Equation):
     def loop(self, d_idx, s_idx, s_temp_prop, d_prop, d_number_density, WIJ):
         d_number_density[d_idx] += WIJ
         d_prop[d_idx] += WIJ * s_temp_prop[s_idx]
+
+
+class InterpolateFunction(_ShepardSums):
+    r"""Shepard interpolation:
+    :math:`f_i = \sum_j f_j W_{ij} / \sum_j W_{ij}` (0 where no source is near)."""
+
+    def post_loop(self, d_idx, d_prop, d_number_density):
+        if d_number_density[d_idx] > 1e-12:
+            d_prop[d_idx] /= d_number_density[d_idx]
 
 
 class _SplashNormSums(Equation):
@@ -147,18 +139,9 @@ class SPLASHInterpolateProperty(Equation):
         d_prop[d_idx] += s_m[s_idx] / s_rho[s_idx] * WJ * s_temp_prop[s_idx]
 
 
-class SPLASHInterpolatePropertyNormalized(Equation):
+class SPLASHInterpolatePropertyNormalized(_SplashNormSums):
     r"""SPLASH's normalised interpolation:
     :math:`f_i = \sum_j V_j f_j W(r_{ij}, h_j) / \sum_j V_j W(r_{ij}, h_j)`."""
-
-    def initialize(self, d_idx, d_unity, d_prop):
-        d_unity[d_idx] = 0.0
-        d_prop[d_idx] = 0.0
-
-    def loop(self, d_idx, s_idx, s_rho, s_m, s_temp_prop, WJ, d_unity, d_prop):
-        vw = s_m[s_idx] / s_rho[s_idx] * WJ
-        d_unity[d_idx] += vw
-        d_prop[d_idx] += vw * s_temp_prop[s_idx]
 
     def post_loop(self, d_idx, d_unity, d_prop):
         if d_unity[d_idx] > 1e-12:
