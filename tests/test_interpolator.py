@@ -75,11 +75,11 @@ def test_periodic_domain_points_on_the_boundary(method):
 POINTS = dict(x=np.full(5, 0.01), y=np.linspace(0.1, 0.9, 5))
 
 
-def sampling_shear(sample, **options):
+def sampling_shear(sample, declare=None, **options):
     """The periodic shear wave with a tool that keeps an Interpolator over
     its fluid at :data:`POINTS` (made at the first step, with ``options``,
     updated after) and calls ``sample(fluid, interpolator)`` after every
-    step."""
+    step (its post_step decorated with ``declare``, e.g. ``reads_only``)."""
     from periodic_app import PeriodicShear
 
     from psph.solver.tools import Tool
@@ -96,6 +96,9 @@ def sampling_shear(sample, **options):
             else:
                 self.interp.update()
             sample(fluid, self.interp)
+
+        if declare is not None:
+            post_step = declare(post_step)
 
     class Sampled(PeriodicShear):
         def create_tools(self):
@@ -137,6 +140,42 @@ def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path, method
         for name, a, b in zip(("au", "u", "p"), g, w):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(),
                                        err_msg=f"{name} after step {step + 1}")
+
+
+def test_an_interpolator_in_a_callback_declared_read_only(tmp_path):
+    """A sampling tool whose post_step is declared ``@reads_only`` (the
+    particles read-only during the call): serially its Interpolator added
+    ``temp_prop`` to the run's array and wrote it and the periodic ghosts, a
+    CallbackWriteError, where on MPI ranks (over copies) it worked. It now
+    interpolates over copies, with the same values as over the arrays
+    themselves; ``'order1'``, which leaves its densities in ``rho``, is
+    refused as on the ranks."""
+    from psph.base.nnps import DomainManager
+    from psph.base.read_only import CallbackWriteError, reads_only
+
+    got, want = [], []
+
+    def sample(fluid, interp):
+        got.append([interp.interpolate(p) for p in ("au", "u", "p")])
+        real = fluid.extract_particles(np.arange(fluid.num_real_particles))
+        fresh = Interpolator([real], **POINTS, domain_manager=DomainManager(
+            xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0, periodic_in_x=True,
+            periodic_in_y=True))
+        want.append([fresh.interpolate(p) for p in ("au", "u", "p")])
+
+    argv = ["--nx", "12", "--max-steps", "3", "--disable-output", "-q", "--no-progress",
+            "-d", str(tmp_path)]
+    app = sampling_shear(sample, declare=reads_only)(fname="sampled")
+    app.run(argv)
+    assert len(got) == 3 and "temp_prop" not in app.particles[0].properties
+    for step, (g, w) in enumerate(zip(got, want)):
+        for name, a, b in zip(("au", "u", "p"), g, w):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(),
+                                       err_msg=f"{name} after step {step + 1}")
+    assert np.abs(got[-1][1]).max() > 0.1
+    with pytest.raises(CallbackWriteError, match="declared to only read the particles"):
+        sampling_shear(lambda fluid, interp: interp.interpolate("u"), declare=reads_only,
+                       method="order1")(fname="sampled").run(argv)
 
 
 def whole_copy(comm, pa):

@@ -60,7 +60,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..base.domain_manager import DomainManager
+from ..base.domain_manager import DomainManager, ghost_maker
 from ..base.kernels import Gaussian
 from ..base.particle_array import ParticleArray, Remote
 from ..base.utils import get_particle_array
@@ -356,8 +356,10 @@ class Interpolator:
                              "method='order1'")
         if not 0 <= comp <= 3:
             raise ValueError("Interpolator.interpolate: comp must be 0, 1, 2 or 3")
-        if self._run is not None:
+        if self._run is not None or self._read_only():
             return self._interpolate_whole_run(prop, int(comp)).reshape(self.shape).squeeze()
+        if self.evaluator is None:  # (made while the arrays were read-only)
+            self.update_particle_arrays(self.particle_arrays)
         self._warn_if_one_ranks_part()
         for pa in self.particle_arrays:
             n = pa.get_number_of_particles()
@@ -374,7 +376,7 @@ class Interpolator:
     def update(self, update_domain: bool = True) -> None:
         """Call after the source particles moved (over a parallel run's
         parts: nothing to do, each call reads the particles as they are)."""
-        if self._run is not None:
+        if self._run is not None or self._read_only() or self.evaluator is None:
             return
         assert self.evaluator is not None and self.pa is not None
         self.evaluator.update_particle_arrays(self.particle_arrays + [self.pa])
@@ -385,11 +387,11 @@ class Interpolator:
         was = self._run
         self._set_particle_arrays(particle_arrays)
         assert self.pa is not None  # (set_domain or the points made it)
-        if self._run is not None or was is not None:
-            # parts of a run: the evaluator runs over copies made at each
-            # interpolation (see _interpolate_whole_run)
+        if self._run is not None or was is not None or self._read_only():
+            # parts of a run, or arrays read-only now: the evaluator runs over
+            # copies made at each interpolation (see _interpolate_whole_run)
             self.evaluator = None
-            if self._run is not None:
+            if self._run is not None or self._read_only():
                 return
         arrays = self.particle_arrays + [self.pa]
         if self.evaluator is None:
@@ -418,6 +420,15 @@ class Interpolator:
                 f"{others or 'some'} are not (or are another run's): interpolate a run's "
                 "arrays together, and other arrays with another Interpolator")
         return next(iter(found.values()))
+
+    def _read_only(self) -> bool:
+        """Whether a source array cannot be written now (a callback declared
+        to only read the particles, :func:`psph.base.read_only.reads_only`,
+        runs): then the interpolation runs over copies of the particles, as
+        over a parallel run's parts, and adds or writes nothing in the
+        arrays (their ``temp_prop``, their periodic ghosts)."""
+        return any(not a.flags.writeable for pa in self.particle_arrays
+                   for a in pa.properties.values())
 
     def _bounding_box(self) -> np.ndarray:
         lo, hi = _extent(self.particle_arrays)
@@ -465,9 +476,11 @@ class Interpolator:
         n = pa.num_real_particles
         mine = {p: np.array(a[:n * pa.stride[p]]) for p, a in pa.properties.items()
                 if p != "temp_prop"}
-        parts = self._run.comm.allgather(mine)
+        run = self._run
+        parts = run.comm.allgather(mine) if run is not None else [mine]
         #: where this rank's particles are in the whole array
-        whole_at = sum(part["gid"].size for part in parts[:self._run.comm.rank])
+        whole_at = sum(part["gid"].size for part in parts[:run.comm.rank]) \
+            if run is not None else 0
         whole = pa.empty_clone([p for p in mine])
         whole.__dict__["_whole_at"] = whole_at
         data = {p: np.concatenate([part[p] for part in parts]).reshape(-1, pa.stride[p])
@@ -481,13 +494,21 @@ class Interpolator:
 
     def _whole_run_domain(self) -> DomainManager | None:
         """A periodic domain for the copies: the given one's box, else the
-        run's (its halo makes the run's periodic images, which the copies
-        do not have)."""
-        box = self.domain_manager if self.domain_manager is not None else self._run.domain
+        run's (its halo, or serially its ghost maker, makes the run's
+        periodic images, which the copies do not have)."""
+        run = self._run
+        if self.domain_manager is not None:
+            box = self.domain_manager
+        elif run is not None:
+            box = run.domain
+        else:
+            box = next((m for m in map(ghost_maker, self.particle_arrays) if m is not None),
+                       None)
         if box is None:
             return None
         from ..parallel.periodic import periodicity
-        per = periodicity(box, self._run.dim)
+        per = periodicity(box, run.dim if run is not None else
+                          int(getattr(box, "dim", None) or self.dim))
         if not per.any:
             return None
         bounds: dict[str, Any] = {}
@@ -505,12 +526,15 @@ class Interpolator:
         for pa, whole in zip(self.particle_arrays, wholes):
             n, at = pa.num_real_particles, whole.__dict__["_whole_at"]
             pa.get_carray("rho")[:n] = whole.get_carray("rho")[at:at + n]
-        self._run.writes_unknown()
+        if self._run is not None:
+            self._run.writes_unknown()
 
     def _interpolate_whole_run(self, prop: str, comp: int) -> np.ndarray:
-        """:meth:`interpolate` over a parallel run's parts (collective)."""
+        """:meth:`interpolate` over copies of the arrays' own particles: over
+        a parallel run's parts (collective), or over arrays read-only now."""
         assert self.pa is not None
-        self._check_same_call(prop, comp)
+        if self._run is not None:
+            self._check_same_call(prop, comp)
         whole = self.method == "order1" or self.equations is not None
         sources = [self._whole(pa, prop) if whole else self._own_part(pa, prop)
                    for pa in self.particle_arrays]
@@ -531,7 +555,7 @@ class Interpolator:
         weight = {"shepard": "number_density", "splash_norm": "unity"}.get(self.method)
         names = ["prop"] + ([weight] if weight else [])
         local = np.concatenate([self.pa.get_carray(name)[:n] for name in names])
-        total = self._run.comm.allreduce(local, "sum")
+        total = self._run.comm.allreduce(local, "sum") if self._run is not None else local
         value = total[:n].copy()
         if weight:
             w = total[n:]
@@ -621,7 +645,7 @@ class Interpolator:
     def _set_particle_arrays(self, particle_arrays: Sequence[ParticleArray]) -> None:
         self.particle_arrays = list(particle_arrays)
         self._run = self._find_run()
-        if self._run is not None:
+        if self._run is not None or self._read_only():
             return  # (the copies get temp_prop; the run's arrays keep their layout)
         for pa in self.particle_arrays:
             if "temp_prop" not in pa.properties:
