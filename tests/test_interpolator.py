@@ -362,3 +362,80 @@ def test_a_rank_that_does_not_interpolate_ends_the_job_not_a_hang(tmp_path):
     assert out.returncode != 0, text
     assert "but rank 1 has exited" in out.stderr, text
     assert "not reached" not in out.stdout, text
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("periodic", [False, True], ids=["walls", "periodic_x"])
+def test_order1_over_distributed_arrays_gathers_no_particles(periodic):
+    """``'order1'`` over a run's parts sums each rank's own particles'
+    moments and adds the ranks' sums: no rank gathers the whole run's
+    particles (it did: one allgather of every property of every particle).
+    Every object the ranks exchange by allgather, gather or bcast is small
+    (the call's checks), the halo for the summation densities carries a
+    part of the other ranks' particles, and the densities ``order1`` leaves
+    in ``rho`` are a serial interpolation's (by gid, to 1e-12). User
+    equations still gather (the recording sees it)."""
+    import pickle
+
+    from psph.base.nnps import DomainManager
+    from psph.parallel.communicator import get_communicator
+    from psph.parallel.manager import ParallelManager
+    from psph.parallel.periodic import PeriodicBox
+    from psph.tools.interpolator import InterpolateSPH
+
+    comm = get_communicator()
+    serial_arrays = two_arrays(seed=5, periodic=periodic)
+    parts = list(two_arrays(seed=5, periodic=periodic))
+    total = sum(pa.get_number_of_particles() for pa in parts)
+    if comm.rank:
+        for pa in parts:
+            pa.remove_particles(np.arange(pa.get_number_of_particles()))
+    box = PeriodicBox(xmin=0.0, xmax=1.0, periodic_in_x=True) if periodic else None
+    pm = ParallelManager(parts, dim=2, radius_scale=2.0, comm=comm, domain=box)
+    pm.distribute()
+    rng = np.random.default_rng(4)
+    points = dict(x=rng.uniform(-0.05, 1.05, 40), y=rng.uniform(-0.12, 0.65, 40))
+    dm = DomainManager(xmin=0.0, xmax=1.0, periodic_in_x=True) if periodic else None
+    serial = Interpolator(serial_arrays, domain_manager=dm, **points, method="order1")
+    parallel = Interpolator(parts, **points, method="order1")
+
+    objects, halo = [], []
+    originals = {name: getattr(comm, name) for name in ("allgather", "gather", "bcast",
+                                                          "alltoallv_flat")}
+
+    def recording(name):
+        def call(obj, *args, **kwargs):
+            if name == "alltoallv_flat":
+                halo.append(int(np.asarray(obj).nbytes))
+            else:
+                objects.append(len(pickle.dumps(obj)))
+            return originals[name](obj, *args, **kwargs)
+        return call
+
+    for name in originals:
+        setattr(comm, name, recording(name))
+    try:
+        for comp in range(3):
+            got = parallel.interpolate("p", comp)
+            want = serial.interpolate("p", comp)
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max(),
+                                       err_msg=f"comp {comp}")
+        assert objects and max(objects) < 2000, objects
+        # the halo sent per call: its copies carry 10 properties of 8 bytes
+        per_call = sum(halo) / 3
+        assert halo and per_call < 0.5 * total * 80, (per_call, total * 80)
+        for pa, whole in zip(parts, serial_arrays):
+            n = pa.num_real_particles
+            at = np.searchsorted(whole.get("gid"), pa.get("gid")[:n])
+            assert np.array_equal(whole.get("gid")[at], pa.get("gid")[:n])
+            np.testing.assert_allclose(pa.get("rho")[:n], whole.get("rho")[at], rtol=1e-12,
+                                       err_msg=pa.name)
+            assert np.abs(whole.get("rho") - 1.0).max() > 0.05  # (summed, not the start's)
+        objects.clear()
+        custom = Interpolator(parts, **points,
+                              equations=[InterpolateSPH("interpolate", ["fluid", "wall"])])
+        custom.interpolate("p")
+        assert max(objects) > 2000  # (user equations gather: the recording sees it)
+    finally:
+        for name in originals:
+            delattr(comm, name)

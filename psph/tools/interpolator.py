@@ -39,10 +39,13 @@ property and method** (a tool's ``post_step`` does; so does code after
 points. The sums of ``'shepard'``, ``'sph'``, ``'splash'`` and
 ``'splash_norm'`` are additive over the source particles: each rank sums
 its own particles' (and their periodic images') terms at every point, and
-one allreduce adds them up before the division. ``'order1'`` (whose source
-densities are sums over every neighbour) and user ``equations`` (which may
-do anything) are evaluated over the whole run's particles, gathered on
-every rank (memory for every particle on each rank). The values equal a
+one allreduce adds them up before the division. So are ``'order1'``'s
+moments and right-hand sides, added up before each point's system is
+solved; its source densities are summed first over each rank's own
+particles and a halo of the other ranks' one support of the interpolation's
+kernel deep, made for the call. Only user ``equations`` (which may do
+anything) are evaluated over the whole run's particles, gathered on every
+rank (memory for every particle on each rank). The values equal a
 serial interpolation over the same particles to round-off (the sums run in
 another order). Ranks that pass different points, properties or methods
 all get a ValueError naming the difference; a rank that does not call at
@@ -478,11 +481,7 @@ class Interpolator:
                 if p != "temp_prop"}
         run = self._run
         parts = run.comm.allgather(mine) if run is not None else [mine]
-        #: where this rank's particles are in the whole array
-        whole_at = sum(part["gid"].size for part in parts[:run.comm.rank]) \
-            if run is not None else 0
         whole = pa.empty_clone([p for p in mine])
-        whole.__dict__["_whole_at"] = whole_at
         data = {p: np.concatenate([part[p] for part in parts]).reshape(-1, pa.stride[p])
                 for p in mine}
         whole.add_particles(align=False, **data)
@@ -492,18 +491,22 @@ class Interpolator:
             whole.get_carray("temp_prop")[:total] = whole.get_carray(prop)[:total]
         return whole
 
-    def _whole_run_domain(self) -> DomainManager | None:
-        """A periodic domain for the copies: the given one's box, else the
-        run's (its halo, or serially its ghost maker, makes the run's
-        periodic images, which the copies do not have)."""
-        run = self._run
+    def _periodic_box(self) -> Any:
+        """The box whose periodicity the copies take: the given domain's,
+        else the run's (its halo, or serially its ghost maker, makes the
+        run's periodic images, which the copies do not have); None for none."""
         if self.domain_manager is not None:
-            box = self.domain_manager
-        elif run is not None:
-            box = run.domain
-        else:
-            box = next((m for m in map(ghost_maker, self.particle_arrays) if m is not None),
-                       None)
+            return self.domain_manager
+        if self._run is not None:
+            return self._run.domain
+        return next((m for m in map(ghost_maker, self.particle_arrays) if m is not None),
+                    None)
+
+    def _whole_run_domain(self) -> DomainManager | None:
+        """A periodic domain for the copies, with :meth:`_periodic_box`'s
+        periodic directions (None when there are none)."""
+        run = self._run
+        box = self._periodic_box()
         if box is None:
             return None
         from ..parallel.periodic import periodicity
@@ -518,14 +521,60 @@ class Interpolator:
                                f"periodic_in_{ax}": True})
         return DomainManager(**bounds)
 
-    def _keep_summation_densities(self, wholes: list[ParticleArray]) -> None:
+    def _summation_densities(self, parts: list[ParticleArray]) -> None:
+        """``'order1'``'s source densities, :math:`\\rho_j = \\sum_k m_k W_{jk}`
+        over every source particle, in ``rho`` of the copies of this rank's
+        own particles ``parts``. Over a run's parts each rank sums over its
+        own particles and a halo of the other ranks' (and the periodic
+        images) one support of the interpolation's kernel deep (the run's
+        halo is one of its own kernel's, which may be shallower: the
+        Gaussian reaches 3 h, the cubic spline 2 h), exchanged for these
+        copies only: no rank holds the whole run's particles."""
+        run = self._run
+        names = [pa.name for pa in parts]
+        if run is None:
+            arrays, dm = parts, self._whole_run_domain()
+        else:
+            from ..parallel.halo import HaloExchange
+            hmax = max((float(np.max(pa.get("h"))) for pa in parts if pa.num_real_particles),
+                       default=0.0)
+            me, dec = run.comm.rank, run.decomposition
+            lo, hi = np.asarray(dec.open_lo[me], float), np.asarray(dec.open_hi[me], float)
+            # Particles a step moved out of this rank's region (until the
+            # run's next update) need the halo that much deeper.
+            out = 0.0
+            for pa in parts:
+                if pa.num_real_particles:
+                    pos = np.stack([pa.get(ax) for ax in "xyz"[:run.dim]], axis=1)
+                    gap = np.maximum(np.maximum(lo - pos, pos - hi), 0.0)
+                    out = max(out, float(np.sqrt(np.einsum("ij,ij->i", gap, gap).max())))
+            hmax, out = run.comm.allreduce(np.array([hmax, out]), "max")
+            radius = self.kernel.radius_scale * hmax * (1.0 + 1e-9) + out
+            HaloExchange(run.comm, run.dim, self._periodic_box()).exchange(parts, dec, radius)
+            arrays, dm = parts, None
+        key = tuple(names)
+        if getattr(self, "_density_key", None) != key:
+            self._density_eval = SPHEvaluator(
+                arrays, [Group([SummationDensity(dest=n, sources=names) for n in names],
+                               real=False)],
+                dim=self.kernel.dim, kernel=self.kernel, domain_manager=dm)
+            self._density_key = key
+        else:
+            self._density_eval.update_particle_arrays(arrays)
+        self._density_eval.evaluate()
+        if run is not None:
+            from ..parallel.migration import drop_non_local
+            for pa in parts:
+                drop_non_local(pa)
+
+    def _keep_summation_densities(self, parts: list[ParticleArray]) -> None:
         """``'order1'`` recomputes the sources' densities by summation, and
         a serial run's arrays keep them (as PySPH's do): so do this rank's
         own particles (and the run's halo copies follow at its next update,
         which from now on refreshes every property)."""
-        for pa, whole in zip(self.particle_arrays, wholes):
-            n, at = pa.num_real_particles, whole.__dict__["_whole_at"]
-            pa.get_carray("rho")[:n] = whole.get_carray("rho")[at:at + n]
+        for pa, part in zip(self.particle_arrays, parts):
+            n = pa.num_real_particles
+            pa.get_carray("rho")[:n] = part.get_carray("rho")[:n]
         if self._run is not None:
             self._run.writes_unknown()
 
@@ -535,9 +584,12 @@ class Interpolator:
         assert self.pa is not None
         if self._run is not None:
             self._check_same_call(prop, comp)
-        whole = self.method == "order1" or self.equations is not None
+        whole = self.equations is not None  # (user equations may do anything)
         sources = [self._whole(pa, prop) if whole else self._own_part(pa, prop)
                    for pa in self.particle_arrays]
+        first_order = self.method == "order1" and not whole
+        if first_order:
+            self._summation_densities(sources)
         arrays = sources + [self.pa]
         if self.evaluator is None:
             self.evaluator = SPHEvaluator(arrays, self._equations(sums=not whole),
@@ -548,10 +600,18 @@ class Interpolator:
         self.evaluator.evaluate()
         n = self.pa.num_real_particles
         if whole:
-            if self.method == "order1" and self.equations is None:
-                self._keep_summation_densities(sources)
-                return self._solve_first_order()[:, comp]
             return np.array(self.pa.get_carray("prop")[:n])
+        if first_order:
+            self._keep_summation_densities(sources)
+            # the moments and right-hand sides add over the particles: the
+            # ranks' sums are added, then each point's system is solved
+            local = np.concatenate([self.pa.get_carray(name)[:k * n]
+                                    for name, k in (("moment", 16), ("p_sph", 4))])
+            total = self._run.comm.allreduce(local, "sum") if self._run is not None \
+                else local
+            self.pa.get_carray("moment")[:16 * n] = total[:16 * n]
+            self.pa.get_carray("p_sph")[:4 * n] = total[16 * n:]
+            return self._solve_first_order()[:, comp]
         weight = {"shepard": "number_density", "splash_norm": "unity"}.get(self.method)
         names = ["prop"] + ([weight] if weight else [])
         local = np.concatenate([self.pa.get_carray(name)[:n] for name in names])
@@ -602,6 +662,10 @@ class Interpolator:
                   SPLASHInterpolatePropertyNormalized}
         if self.method in simple:
             return [simple[self.method](dest="interpolate", sources=names)]
+        if sums:  # (the densities are summed first, see _summation_densities)
+            return [Group([SPHFirstOrderApproximationPreStep("interpolate", names,
+                                                             dim=self.dim),
+                           SPHFirstOrderApproximation("interpolate", names, dim=self.dim)])]
         return [
             Group([SummationDensity(dest=n, sources=names) for n in names], real=False),
             Group([SPHFirstOrderApproximationPreStep("interpolate", names, dim=self.dim),
