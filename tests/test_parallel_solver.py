@@ -8,7 +8,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -328,57 +327,6 @@ def test_solver_balances_by_model_then_by_rank_speed():
     if total != comm.allreduce(before, "sum"):
         problems.append("particles lost or duplicated")
     assert_all_ranks(comm, problems, "solver balance")
-
-
-@pytest.mark.mpi
-def test_the_callbacks_own_seconds_are_a_ranks_load_and_their_waits_are_not():
-    """Rank 0's post-step callback works 80 ms a step (a gauge near its
-    particles; a sleep stands for it), then every rank reduces. The busy
-    seconds the balancer is handed (at the next step) count rank 0's 80 ms
-    and not the other ranks' wait for it in the reduction, so the balancer
-    gives rank 0 fewer particles."""
-    comm = get_communicator()
-    base = shared_dir(comm)
-    app = dam_break_app()(fname="dam_break")
-    app.setup(["-q", "--no-plot", "-d", os.path.join(base, "gauge"), "--dx", "0.04",
-               "--max-steps", "2", "--disable-output"])
-    app.run()
-    solver = app.solver
-
-    @reads_only
-    def gauge(solver):
-        if comm.rank == 0:
-            time.sleep(0.08)
-        comm.allreduce(1.0, "sum")
-
-    solver.add_post_step_callback(gauge)
-    handed = []
-    balancer = solver.load_balancer
-    after_step = balancer.after_step
-
-    def recorded(seconds, busy=None):
-        handed.append(busy)
-        after_step(seconds, busy)
-
-    balancer.after_step = recorded
-    balancer.configure(interval=3)
-    before = sum(pa.num_real_particles for pa in solver.particles)
-    solver.max_steps = solver.iteration + 12
-    solver.solve()
-    after = sum(pa.num_real_particles for pa in solver.particles)
-    later = sorted(handed[1:])  # (step k's holds step k-1's callbacks)
-    median = later[len(later) // 2]
-    medians = comm.allgather(median)
-    problems = []
-    if comm.rank == 0 and not median >= 0.08:
-        problems.append(f"rank 0 was handed {median:.4f} s a step, its callback works 0.08")
-    if comm.rank != 0 and not median < medians[0] - 0.05:
-        problems.append(f"rank {comm.rank} was handed {median:.4f} s a step against rank "
-                        f"0's {medians[0]:.4f}: its wait in the callback counted")
-    counts = comm.allgather((before, after))
-    if not counts[0][1] < 0.9 * counts[0][0]:
-        problems.append(f"rank 0 kept its particles: {counts}")
-    assert_all_ranks(comm, problems)
 
 
 @pytest.mark.mpi

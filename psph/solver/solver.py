@@ -895,15 +895,9 @@ class Solver:
         # no step's: the balancer's first step would have counted them
         ae.take_pass_seconds()
         comm = self.comm
-        # the callbacks' own seconds since the last step's load was handed
-        # over (their waits in collectives left out): a rank's gauges and
-        # probes are its load too (the water front's rank samples more)
-        in_callbacks = 0.0
         while not self._done():
             if self.pre_step_callbacks:
-                t0, c0 = time.perf_counter(), comm.comm_time
                 run_callbacks(self.pre_step_callbacks, self.particles, self)
-                in_callbacks += time.perf_counter() - t0 - (comm.comm_time - c0)
             # The step's own work, waits in collectives left out, is the
             # load the balancer measures.
             step_start, comm_start = time.perf_counter(), comm.comm_time
@@ -917,18 +911,15 @@ class Solver:
             self.update_particle_time()
             self.check_health(remove_leaving=True)
             busy = time.perf_counter() - step_start - (comm.comm_time - comm_start)
-            self.load_balancer.after_step(ae.take_pass_seconds(), busy + in_callbacks)
-            in_callbacks = 0.0
+            self.load_balancer.after_step(ae.take_pass_seconds(), busy)
             if self.memory_trim_interval > 0 and \
                     self.iteration % self.memory_trim_interval == 0:
                 release_free_memory()
             if self.reorder_freq > 0 and self.iteration % self.reorder_freq == 0:
                 self.reorder_particles()
             if self.post_step_callbacks:
-                t0, c0 = time.perf_counter(), comm.comm_time
                 run_callbacks(self.post_step_callbacks, self.particles, self)
                 self.check_health(when="after the post-step callbacks", remove_leaving=True)
-                in_callbacks += time.perf_counter() - t0 - (comm.comm_time - c0)
             just_wrote = False
             if self._output_due(previous_t):
                 self.dump_output()
