@@ -227,6 +227,42 @@ def test_an_interpolator_over_a_parallel_runs_arrays_equals_serial(tmp_path_fact
     assert np.abs(got[-1][1]).max() > 0.1  # (a flow, not zeros everywhere)
 
 
+@pytest.mark.mpi
+def test_an_order1_sample_keeps_the_runs_cut_refresh_and_fresh_copies(tmp_path_factory):
+    """``'order1'`` leaves its summation densities in the sources' ``rho``
+    (each rank its own particles'). A sampling tool declared
+    ``@writes_only(fluid=["rho"])`` keeps the run's cut domain updates, and
+    the densities reach the halo copies at once. Before, the interpolation
+    turned the cut off for the rest of the run (every update refreshed
+    every property) and the copies got them only at the next update."""
+    from psph.base.particle_array import Remote
+    from psph.base.read_only import writes_only
+    from psph.parallel.communicator import get_communicator
+
+    comm = get_communicator()
+    stale = []
+
+    def sample(fluid, interp):
+        interp.interpolate("u")
+        n = fluid.num_real_particles
+        owners = {}
+        for gids, rhos in comm.allgather((np.array(fluid.get_carray("gid")[:n]),
+                                          np.array(fluid.get_carray("rho")[:n]))):
+            owners.update(zip(gids.tolist(), rhos.tolist()))
+        tag, gid, rho = fluid.get("tag", "gid", "rho", only_real_particles=False)
+        copies = np.flatnonzero(tag == Remote)
+        assert copies.size
+        stale.extend(int(gid[i]) for i in copies if rho[i] != owners[int(gid[i])])
+
+    Sampled = sampling_shear(sample, declare=writes_only(fluid=["rho"]), method="order1")
+    out = comm.bcast(str(tmp_path_factory.mktemp("interp")) if comm.rank == 0 else None)
+    app = Sampled(fname="sampled")
+    app.run(["--nx", "12", "--max-steps", "3", "--disable-output", "-q", "--no-progress",
+             "-d", out])
+    assert not stale, f"copies whose rho is not their original's: gids {stale[:5]}"
+    assert app.solver.parallel_manager._stale is not None, "the domain updates were not cut"
+
+
 def two_arrays(seed=3, periodic=False):
     """A fluid block and a wall below it, jittered, with fields that vary
     (the same on every rank); ``periodic``: a lattice that repeats in x

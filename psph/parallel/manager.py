@@ -671,6 +671,22 @@ class ParallelManager:
         self.halo.refresh_many(items)
         self.timers["refresh"] += time.perf_counter() - t0
 
+    def refresh_written(self, written: Mapping[str, Sequence[str]]) -> None:
+        """Send to the halo copies the properties that code the plan does not
+        see has just written on this rank's own particles (array name ->
+        names; those the copies do not receive are left out), in one
+        exchange, so that the copies equal their originals at once and the
+        run keeps its cut domain updates. Collective: every rank passes the
+        same."""
+        arrays = self.arrays
+        todo = {}
+        for name, props in written.items():
+            carried = set(self.halo.props_for(arrays[name]))
+            keep = [p for p in props if p in carried]
+            if keep:
+                todo[name] = keep
+        self.refresh_all(todo)
+
     def every_and_some_rank(self, converged: bool) -> tuple[bool, bool]:
         """``(true on every rank, true on some rank)`` for this rank's
         ``converged`` (an iterated group's test, a group's condition): one

@@ -521,13 +521,13 @@ class Interpolator:
     def _keep_summation_densities(self, wholes: list[ParticleArray]) -> None:
         """``'order1'`` recomputes the sources' densities by summation, and
         a serial run's arrays keep them (as PySPH's do): so do this rank's
-        own particles (and the run's halo copies follow at its next update,
-        which from now on refreshes every property)."""
+        own particles, and the run's halo copies get them at once (the run
+        keeps its cut domain updates)."""
         for pa, whole in zip(self.particle_arrays, wholes):
             n, at = pa.num_real_particles, whole.__dict__["_whole_at"]
             pa.get_carray("rho")[:n] = whole.get_carray("rho")[at:at + n]
         if self._run is not None:
-            self._run.writes_unknown()
+            self._run.refresh_written({pa.name: ["rho"] for pa in self.particle_arrays})
 
     def _interpolate_whole_run(self, prop: str, comp: int) -> np.ndarray:
         """:meth:`interpolate` over copies of the arrays' own particles: over
