@@ -336,12 +336,24 @@ def test_every_method_over_distributed_arrays_equals_serial(periodic):
     serial, parallel = both(**custom)
     np.testing.assert_allclose(parallel.interpolate("p"), serial.interpolate("p"),
                                rtol=1e-12, atol=1e-12)
-    # the points differ on one rank: every rank says so
-    odd = Interpolator(parts, x=points["x"] + (comm.rank == comm.size - 1),
-                       y=points["y"])
+    # each rank its own points (some ranks more, one none): each gets its
+    # own points' values, a serial interpolation's at them, every method
+    count = (3, 0, 9)[comm.rank]
+    mine = dict(x=rng.uniform(-0.05, 1.05, count), y=rng.uniform(-0.12, 0.65, count))
+    for method in Interpolator.METHODS:
+        serial, parallel = both(**mine, method=method)
+        for comp in range(2 if method == "order1" else 1):
+            a = parallel.interpolate("p", comp)
+            b = serial.interpolate("p", comp)
+            assert a.shape == b.shape == mine["x"].shape
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12,
+                                       err_msg=f"own points: {method} {comp}")
+    assert comm.allreduce(float(np.abs(b).max()) if b.size else 0.0, "max") > 0.1
+    # another property on one rank: every rank says so
+    odd = Interpolator(parts, **points)
     with pytest.raises(ValueError, match=f"rank 0 and rank {comm.size - 1} differ in the "
-                                         "points' checksum"):
-        odd.interpolate("p")
+                                         "property"):
+        odd.interpolate("p" if comm.rank != comm.size - 1 else "u")
 
 
 @pytest.mark.mpi

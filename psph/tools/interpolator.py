@@ -33,9 +33,9 @@ Arrays that are a rank's part of a parallel run (the run's arrays on each
 rank: its own particles and the halo copies its kernel needs) are
 interpolated over the whole run, as a serial run's would be. Each rank
 passes its part, and **every rank of the run makes the interpolator and
-calls** :meth:`~Interpolator.interpolate` **together, with the same points,
+calls** :meth:`~Interpolator.interpolate` **together, with the same
 property and method** (a tool's ``post_step`` does; so does code after
-``app.run()`` that every rank runs); every rank gets the whole answer, all
+``app.run()`` that every rank runs); every rank gets the values at its
 points. The sums of ``'shepard'``, ``'sph'``, ``'splash'`` and
 ``'splash_norm'`` are additive over the source particles: each rank sums
 its own particles' (and their periodic images') terms at every point, and
@@ -47,8 +47,11 @@ kernel deep, made for the call. Only user ``equations`` (which may do
 anything) are evaluated over the whole run's particles, gathered on every
 rank (memory for every particle on each rank). The values equal a
 serial interpolation over the same particles to round-off (the sums run in
-another order). Ranks that pass different points, properties or methods
-all get a ValueError naming the difference; a rank that does not call at
+another order). Ranks may pass different points (each rank its own): the
+points are gathered (not the particles), interpolated at together, and
+each rank gets its own points' values. Ranks that pass different
+properties or methods all get a ValueError naming the difference; a rank
+that does not call at
 all leaves the others waiting, until the collective watchdog
 (:mod:`psph.parallel.watchdog`) ends the job, naming where each rank is.
 ``collective=False`` keeps to this rank's arrays as they are (with a
@@ -440,27 +443,36 @@ class Interpolator:
             hi = self._run.comm.allreduce(hi, "max")
         return _box(lo, hi)
 
-    def _check_same_call(self, prop: str, comp: int) -> None:
-        """Every rank asks for the same thing (collective): else a
-        ValueError on every rank, naming what differs."""
+    def _check_same_call(self, prop: str, comp: int) -> tuple[int, np.ndarray] | None:
+        """Every rank asks for the same property, method and kernel from the
+        same arrays (collective): else a ValueError on every rank, naming
+        what differs. Ranks may pass different points (each its own):
+        then ``(where this rank's points start, every rank's points as a
+        (3, n) array in rank order)``; None when every rank passes the same."""
         assert self.pa is not None
         pts = np.ascontiguousarray(np.stack([np.ravel(self.x), np.ravel(self.y),
                                              np.ravel(self.z)]))
         fields = ("the property", "the component", "the method", "the kernel",
-                  "the source arrays", "the number of points", "the points' checksum")
+                  "the source arrays")
         mine = (prop, comp, self.method, type(self.kernel).__name__,
-                tuple(pa.name for pa in self.particle_arrays), int(pts.shape[1]),
-                zlib.crc32(pts.tobytes()))
+                tuple(pa.name for pa in self.particle_arrays))
+        where = (int(pts.shape[1]), zlib.crc32(pts.tobytes()))
         comm = self._run.comm
-        every = comm.allgather(mine)
-        for r, theirs in enumerate(every):
-            if theirs != every[0]:
-                k = next(i for i in range(len(mine)) if theirs[i] != every[0][i])
+        every = comm.allgather((mine, where))
+        for r, (theirs, _) in enumerate(every):
+            if theirs != every[0][0]:
+                k = next(i for i in range(len(mine)) if theirs[i] != every[0][0][i])
                 raise ValueError(
                     f"Interpolator.interpolate over a parallel run's arrays is collective: "
-                    f"every rank calls it together with the same points, property and "
-                    f"method, but rank 0 and rank {r} differ in {fields[k]} "
-                    f"({every[0][k]!r} and {theirs[k]!r})")
+                    f"every rank calls it together with the same property and method, "
+                    f"but rank 0 and rank {r} differ in {fields[k]} "
+                    f"({every[0][0][k]!r} and {theirs[k]!r})")
+        if all(w == every[0][1] for _, w in every):
+            return None
+        # each rank its own points: interpolate at all of them together (the
+        # points, not the particles, are gathered), each rank keeps its own
+        start = sum(w[0] for _, w in every[:comm.rank])
+        return start, np.concatenate(comm.allgather(pts), axis=1)
 
     def _own_part(self, pa: ParticleArray, prop: str) -> ParticleArray:
         """A copy of this rank's own particles of ``pa`` (no halo copies),
@@ -582,15 +594,24 @@ class Interpolator:
         """:meth:`interpolate` over copies of the arrays' own particles: over
         a parallel run's parts (collective), or over arrays read-only now."""
         assert self.pa is not None
-        if self._run is not None:
-            self._check_same_call(prop, comp)
+        spread = self._check_same_call(prop, comp) if self._run is not None else None
+        if spread is None:
+            return self._interpolate_copies(self.pa, prop, comp)
+        start, every = spread
+        mine = self.pa.num_real_particles
+        return self._interpolate_copies(self._points_array(*every), prop,
+                                        comp)[start:start + mine]
+
+    def _interpolate_copies(self, points: ParticleArray, prop: str, comp: int) -> np.ndarray:
+        """The values at ``points`` (every rank's same points) over copies of
+        the arrays' own particles."""
         whole = self.equations is not None  # (user equations may do anything)
         sources = [self._whole(pa, prop) if whole else self._own_part(pa, prop)
                    for pa in self.particle_arrays]
         first_order = self.method == "order1" and not whole
         if first_order:
             self._summation_densities(sources)
-        arrays = sources + [self.pa]
+        arrays = sources + [points]
         if self.evaluator is None:
             self.evaluator = SPHEvaluator(arrays, self._equations(sums=not whole),
                                           dim=self.kernel.dim, kernel=self.kernel,
@@ -598,23 +619,23 @@ class Interpolator:
         else:
             self.evaluator.update_particle_arrays(arrays)
         self.evaluator.evaluate()
-        n = self.pa.num_real_particles
+        n = points.num_real_particles
         if whole:
-            return np.array(self.pa.get_carray("prop")[:n])
+            return np.array(points.get_carray("prop")[:n])
         if first_order:
             self._keep_summation_densities(sources)
             # the moments and right-hand sides add over the particles: the
             # ranks' sums are added, then each point's system is solved
-            local = np.concatenate([self.pa.get_carray(name)[:k * n]
+            local = np.concatenate([points.get_carray(name)[:k * n]
                                     for name, k in (("moment", 16), ("p_sph", 4))])
             total = self._run.comm.allreduce(local, "sum") if self._run is not None \
                 else local
-            self.pa.get_carray("moment")[:16 * n] = total[:16 * n]
-            self.pa.get_carray("p_sph")[:4 * n] = total[16 * n:]
-            return self._solve_first_order()[:, comp]
+            points.get_carray("moment")[:16 * n] = total[:16 * n]
+            points.get_carray("p_sph")[:4 * n] = total[16 * n:]
+            return self._solve_first_order(points)[:, comp]
         weight = {"shepard": "number_density", "splash_norm": "unity"}.get(self.method)
         names = ["prop"] + ([weight] if weight else [])
-        local = np.concatenate([self.pa.get_carray(name)[:n] for name in names])
+        local = np.concatenate([points.get_carray(name)[:n] for name in names])
         total = self._run.comm.allreduce(local, "sum") if self._run is not None else local
         value = total[:n].copy()
         if weight:
@@ -672,11 +693,12 @@ class Interpolator:
                    SPHFirstOrderApproximation("interpolate", names, dim=self.dim)]),
         ]
 
-    def _solve_first_order(self) -> np.ndarray:
-        assert self.pa is not None
-        n = self.pa.num_real_particles
-        m = np.array(self.pa.get_carray("moment")[:16 * n]).reshape(n, 4, 4)
-        b = np.array(self.pa.get_carray("p_sph")[:4 * n]).reshape(n, 4)
+    def _solve_first_order(self, points: ParticleArray | None = None) -> np.ndarray:
+        pa = self.pa if points is None else points
+        assert pa is not None
+        n = pa.num_real_particles
+        m = np.array(pa.get_carray("moment")[:16 * n]).reshape(n, 4, 4)
+        b = np.array(pa.get_carray("p_sph")[:4 * n]).reshape(n, 4)
         # Unused dimensions give zero rows: put 1 on their diagonal.
         for k in range(self.dim + 1, 4):
             m[:, k, k] = 1.0
