@@ -285,6 +285,32 @@ def test_restart_does_not_create_the_scene(tmp_path):
         assert (_final_state(again)[prop] == want).all(), prop
 
 
+def test_a_restart_past_max_steps_names_the_option(tmp_path):
+    """A restart from iteration 2 with --max-steps 1 ran no step and said only
+    "0 steps" (max_steps counts from the run's start, not from the restart):
+    now a clear error, as a final time before the restart's is. At exactly
+    max_steps the run says why it runs no step."""
+    from psph.solver.solver import SolverSettingsError
+
+    Hooked(fname="hooked").run(BASE + ["-d", str(tmp_path / "a")])
+    start = str(tmp_path / "a" / "hooked_2.hdf5")
+    argv = [a for a in BASE if a != "4"]
+    at = argv.index("--max-steps")
+    with pytest.raises(SolverSettingsError, match=re.escape(
+            "max_steps = 1 is below the iteration 2 of the restart file: there is nothing "
+            "to run; max_steps (--max-steps) counts the iterations from the run's start, "
+            "not from the restart: give more than 2")):
+        Hooked(fname="hooked").run(argv[:at + 1] + ["1"] + argv[at + 1:] + [
+            "-d", str(tmp_path / "b"), "--restart", start])
+    again = Hooked(fname="hooked")
+    again.run(argv[:at + 1] + ["2"] + argv[at + 1:] + [
+        "-d", str(tmp_path / "c"), "--restart", start])
+    assert again.solver.iteration == 2
+    log = (tmp_path / "c" / "hooked.log").read_text()
+    assert re.search(r"WARNING psph: the restart file's state \(iteration 2, t = [0-9.e-]+\) "
+                     r"is already at the end of the run, max_steps = 2 ", log), log
+
+
 def test_a_restarted_run_reports_its_part_and_the_whole_wall_time(tmp_path, caplog,
                                                                    monkeypatch):
     """The wall time of a restarted run is the restarted part's: its summary
@@ -823,6 +849,225 @@ def test_ctrl_c_ends_a_serial_run_with_one_line_and_no_traceback(tmp_path, where
         last = tmp_path / "out" / "periodic_2.hdf5"
         assert "psph: interrupted (Ctrl-C) at iteration 2, t = " in said
         assert f"the last complete output file is {last}" in said
+
+
+def test_an_interrupt_while_the_xdmf_is_updated_names_the_file_just_written(tmp_path,
+                                                                          monkeypatch):
+    """A Ctrl-C or SIGTERM after an output file was complete (renamed), while
+    the XDMF series was updated (it reads the file back), named the output
+    before it as the last complete one."""
+    from psph.solver import io
+
+    real = io.update_xdmf
+
+    def interrupted(directory, fname, **kwargs):
+        if any(f.endswith("periodic_2.hdf5") for f in io.get_files(directory, fname)):
+            raise KeyboardInterrupt
+        return real(directory, fname, **kwargs)
+
+    monkeypatch.setattr(io, "update_xdmf", interrupted)
+    app = PeriodicShear(fname="periodic")
+    with pytest.raises(KeyboardInterrupt):
+        app.run(BASE + ["-d", str(tmp_path)])
+    last = os.path.join(str(tmp_path), "periodic_2.hdf5")
+    assert app.solver.iteration == 2 and app.solver.last_output == last
+    log = (tmp_path / "periodic.log").read_text()
+    assert (f"interrupted (Ctrl-C) at iteration 2, t = {app.solver.t:.6g}; the last complete "
+            f"output file is {last} (continue with --restart {last})") in log, log
+    assert io.load(last)["solver_data"]["iteration"] == 2
+    # the info file says how far the run got (it kept set-up's: no step, no output)
+    with open(app.info_filename) as fh:
+        info = json.load(fh)
+    assert (info["completed"], info["iterations"], info["last_output"], info["t"]) == (
+        False, 2, last, app.solver.t)
+    assert info["stopped"] == "interrupted (Ctrl-C)"
+
+
+def test_a_run_stopped_by_an_error_records_how_far_it_got_in_its_info(tmp_path):
+    """The info file of a run that failed mid-way said what set-up wrote."""
+    app = _FailsAtStep3(fname="periodic")
+    with pytest.raises(RuntimeError, match="boom at step 3"):
+        app.run(BASE + ["-d", str(tmp_path)])
+    with open(app.info_filename) as fh:
+        info = json.load(fh)
+    assert (info["completed"], info["iterations"]) == (False, 2)
+    assert info["last_output"] == os.path.join(str(tmp_path), "periodic_2.hdf5")
+    assert info["stopped"] == "RuntimeError: boom at step 3"
+
+
+class _Boom(Tool):
+    def pre_step(self, solver):
+        if solver.count == 2:
+            raise RuntimeError("boom at step 3")
+
+
+class _FailsAtStep3(PeriodicShear):
+    def create_tools(self):
+        return [_Boom()]
+
+
+_TERMINATED_SCRIPT = """
+import os, signal, sys
+sys.path.insert(0, {tests!r})
+from periodic_app import PeriodicShear
+from psph.solver.tools import Tool
+
+class Kill(Tool):
+    def pre_step(self, solver):
+        if solver.count == 2:
+            os.kill(os.getpid(), signal.SIGTERM)  # as kill, a batch system's time limit
+
+class App(PeriodicShear):
+    def create_tools(self):
+        return [Kill()]
+
+App(fname="periodic").run(sys.argv[1:])
+print("not reached")
+"""
+
+
+def test_sigterm_ends_a_serial_run_saying_where_it_stopped(tmp_path):
+    """SIGTERM (kill, a batch system's time limit) ended the process at once
+    with nothing said: not where it was, nor which output file is complete.
+    Now it ends the run as Ctrl-C does, with status 143 (128 + SIGTERM)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "terminated.py"
+    script.write_text(_TERMINATED_SCRIPT.format(tests=os.path.dirname(__file__)))
+    run = subprocess.run([sys.executable, str(script), *BASE[:-4], "--max-steps", "5",
+                          "--pfreq", "1", "-d", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=300)
+    said = run.stdout + run.stderr
+    assert run.returncode == 143, said
+    assert "Traceback" not in said and "not reached" not in said
+    last = tmp_path / "out" / "periodic_2.hdf5"
+    assert ("psph: terminated (SIGTERM) at iteration 2, t = " in said
+            and f"; the last complete output file is {last} (continue with --restart "
+            f"{last})" in said), said
+    assert get_files(str(tmp_path / "out"), "periodic")[-1] == str(last)
+    with open(tmp_path / "out" / "periodic.info") as fh:
+        info = json.load(fh)
+    assert (info["completed"], info["iterations"], info["last_output"], info["stopped"]) == (
+        False, 2, str(last), "terminated (SIGTERM)")
+
+
+class _SigtermAtStep2(Tool):
+    def pre_step(self, solver):
+        if solver.count == 2:
+            import signal
+            signal.raise_signal(signal.SIGTERM)
+
+
+class _OwnSigterm(PeriodicShear):
+    def create_tools(self):
+        return [_SigtermAtStep2()]
+
+
+def test_a_sigterm_handler_of_the_users_own_is_kept(tmp_path):
+    """psph handles SIGTERM only where nobody else does: a script's own
+    handler gets the signal and the run goes on to its end."""
+    import signal
+
+    got = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
+    try:
+        app = _OwnSigterm(fname="periodic")
+        app.run(BASE[:-4] + ["--max-steps", "4", "--pfreq", "2", "-d", str(tmp_path)])
+        assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert got == [signal.SIGTERM] and app.solver.iteration == 4
+
+
+_STUCK_SCRIPT = """
+import os, signal, sys, threading, time
+from psph.solver import application
+with application._backstop_after_sigterm(0.5):
+    pass  # no SIGTERM: the watcher leaves with the block
+time.sleep(0.2)
+assert not [t for t in threading.enumerate() if t.name == "psph-sigterm-backstop"]
+assert signal.set_wakeup_fd(-1) == -1
+# a handler that never acts, as a main thread blocked in an MPI call or in
+# compiled code never runs Python's handler
+signal.signal(signal.SIGTERM, lambda signum, frame: None)
+with application._backstop_after_sigterm(0.5):
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(60)
+print("not reached")
+"""
+
+
+def test_sigterm_ends_a_process_whose_main_thread_never_acts_on_it(tmp_path):
+    """With psph's handler, SIGTERM acts only when the main thread runs
+    Python code; one blocked for good would have kept a process that SIGTERM
+    ended before. A watcher thread ends it after the grace time."""
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "stuck.py"
+    script.write_text(_STUCK_SCRIPT)
+    t0 = time.monotonic()
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 143, run.stdout + run.stderr
+    assert time.monotonic() - t0 < 50
+    assert "not reached" not in run.stdout
+    assert " got SIGTERM and its run has not ended within 0.5 s" in run.stderr, run.stderr
+    assert "the process ends now" in run.stderr
+
+
+_POOL_SCRIPT = """
+import multiprocessing, os, signal, sys, time
+sys.path.insert(0, {tests!r})
+from periodic_app import PeriodicShear
+from psph.solver import application
+from psph.solver.tools import Tool
+
+application.SIGTERM_GRACE = 1.0
+
+class Pool(Tool):
+    def post_step(self, solver):
+        if solver.count == 1:
+            # (the end of the block terminates the workers: SIGTERM)
+            with multiprocessing.get_context("fork").Pool(2) as pool:
+                print("pool", pool.map(abs, [-1, -2]), flush=True)
+        elif solver.count < 8:
+            time.sleep(0.25)  # (longer than the grace, all told)
+        else:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+class App(PeriodicShear):
+    def create_tools(self):
+        return [Pool()]
+
+App(fname="periodic").run(sys.argv[1:])
+print("not reached")
+"""
+
+
+def test_a_pool_of_forked_workers_in_a_run_keeps_sigterm_its_own(tmp_path):
+    """A tool that used a fork ``multiprocessing`` pool (``with Pool()``,
+    which terminates its workers with SIGTERM at the block's end): each
+    worker printed a Terminated traceback (it had psph's handler), and its
+    SIGTERM woke the parent's watcher through the inherited wakeup pipe,
+    which ended the parent, its run going well, after the grace time. The
+    workers now end as before, the run goes on, and its own SIGTERM still
+    ends it saying where."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "pool.py"
+    script.write_text(_POOL_SCRIPT.format(tests=os.path.dirname(__file__)))
+    run = subprocess.run([sys.executable, str(script), *BASE[:-4], "--max-steps", "12",
+                          "--pfreq", "100", "-d", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=300)
+    said = run.stdout + run.stderr
+    assert "pool [1, 2]" in run.stdout, said
+    assert "has not ended within" not in said and "Traceback" not in said, said
+    assert "psph: terminated (SIGTERM) at iteration 8, t = " in said, said
+    assert run.returncode == 143 and "not reached" not in said, said
 
 
 class _PySPHConfigured(PeriodicShear):

@@ -61,6 +61,7 @@ import numpy as np
 
 from ..base import kernels as kernels_module
 from ..base.particle_array import ParticleArray
+from ..base.read_only import reads_only
 from ..parallel.communicator import Communicator, SerialCommunicator, get_communicator
 from ..parallel.guard import guard_from_start as _guard_from_start
 from . import io
@@ -269,8 +270,28 @@ def _end_job_on_exit(method: F) -> F:
                 return method(*args, **kwargs)
         except KeyboardInterrupt as exc:
             _report_interrupt(exc)
+            if isinstance(exc, Terminated) and not get_communicator().is_parallel:
+                # (under MPI the rank's hook ends the job with its own line)
+                raise SystemExit(128 + signal.SIGTERM) from None
             raise
     return wrapper  # type: ignore[return-value]
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM during the time loop (a batch system's time limit, ``kill``,
+    ``mpiexec`` passing on its own SIGTERM) ends the run as Ctrl-C does: the
+    run says at which iteration it stopped and which output file is the
+    last complete one, instead of vanishing mid-step with nothing said. A
+    serial run then exits with status 143 (128 + SIGTERM); under MPI the
+    rank ends the whole job."""
+
+    #: how psph's messages name the interruption
+    psph_how = "terminated (SIGTERM)"
+
+
+def _how(exc: BaseException) -> str:
+    """``interrupted (Ctrl-C)`` or ``terminated (SIGTERM)``."""
+    return getattr(exc, "psph_how", "interrupted (Ctrl-C)")
 
 
 class _LogFileFormatter(logging.Formatter):
@@ -308,7 +329,7 @@ def _report_interrupt(exc: KeyboardInterrupt) -> None:
         else:
             what = ("after the last step, while finishing the run; its output files are "
                     "complete")
-        logger.error("psph: interrupted (Ctrl-C) %s", what)
+        logger.error("psph: %s %s", _how(exc), what)
         exc.psph_reported = True  # type: ignore[attr-defined]
     if get_communicator().is_parallel:
         return
@@ -349,30 +370,133 @@ def _interrupt_between_steps(solver: Solver) -> Iterator[None]:
     ``__del__`` runs (h5py's objects have them) is printed as "Exception
     ignored" and the run went on. The handler notes the signal, and the
     solver raises KeyboardInterrupt before its next step if it was dropped.
-    Only in the main thread and where SIGINT has Python's own handler."""
-    if threading.current_thread() is not threading.main_thread() or \
-            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+    SIGTERM, where nobody has set a handler for it, stops the run the same
+    way with :class:`Terminated` (by default it ended the process at once,
+    with no word of where the run was). Only in the main thread, and SIGINT
+    only where it has Python's own handler."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    handled = []
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        handled.append(signal.SIGINT)
+    if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        handled.append(signal.SIGTERM)
+    if not handled:
         yield
         return
     caught: list[int] = []
 
+    def interruption(signum: int) -> KeyboardInterrupt:
+        return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
     def handler(signum: int, frame: Any) -> None:
         caught.append(signum)
-        raise KeyboardInterrupt
+        raise interruption(signum)
 
+    @reads_only
     def raise_if_caught(solver: Any) -> None:
         if caught:
-            raise KeyboardInterrupt
+            raise interruption(caught[0])
 
-    raise_if_caught.psph_reads_only = True  # type: ignore[attr-defined]
 
-    signal.signal(signal.SIGINT, handler)
+    previous = {signum: signal.signal(signum, handler) for signum in handled}
+    if signal.SIGTERM in handled:
+        _RUNS_SIGNALS["handler"] = handler
     solver.pre_step_callbacks.insert(0, raise_if_caught)
+    try:
+        with _backstop_after_sigterm() if signal.SIGTERM in handled else \
+                contextlib.nullcontext():
+            yield
+    finally:
+        _RUNS_SIGNALS.pop("handler", None)
+        for signum, was in previous.items():
+            signal.signal(signum, was)
+        solver.pre_step_callbacks.remove(raise_if_caught)
+
+
+#: what the time loop of this process set up for SIGTERM (its handler, the
+#: watcher's wakeup pipe), which a process forked during the run must not keep
+_RUNS_SIGNALS: dict[str, Any] = {}
+
+
+def _drop_the_runs_sigterm_in_a_child() -> None:
+    """A process forked during the run (a worker of a ``multiprocessing``
+    pool that a tool or callback starts) ends on SIGTERM as before, as
+    ``Pool.terminate`` (and the end of a ``with Pool()`` block) expects: it
+    keeps neither psph's handler (which printed a Terminated traceback in
+    each worker) nor the wakeup pipe, whose byte made the parent's watcher
+    end the parent, its run going well, after the grace time."""
+    handler = _RUNS_SIGNALS.pop("handler", None)
+    pipe = _RUNS_SIGNALS.pop("pipe", None)
+    with contextlib.suppress(ValueError):  # (not the main thread: nothing to undo)
+        if handler is not None and signal.getsignal(signal.SIGTERM) is handler:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        if pipe is not None:
+            signal.set_wakeup_fd(-1)
+    if pipe is not None:
+        # (its write end, open in the parent while the run lasts; the read
+        # end the watcher may have closed, and the number be another file's)
+        with contextlib.suppress(OSError):
+            os.close(pipe[1])
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_drop_the_runs_sigterm_in_a_child)
+
+
+#: seconds a process has after SIGTERM to end its run itself (it takes
+#: milliseconds) before :func:`_backstop_after_sigterm` ends it
+SIGTERM_GRACE = 30.0
+
+
+@contextlib.contextmanager
+def _backstop_after_sigterm(grace: float | None = None) -> Iterator[None]:
+    """Python runs a signal's handler only when the main thread runs Python
+    code: a main thread blocked for good (an MPI call whose partner never
+    comes, an endless loop in compiled code) would ignore the SIGTERM that
+    used to end the process. A thread woken by the signal (through the
+    :func:`signal.set_wakeup_fd` pipe) ends the process with status 143 if
+    it still runs ``grace`` seconds later. Nothing is done where the wakeup
+    descriptor is someone else's (an event loop's). Main thread only."""
+    grace = SIGTERM_GRACE if grace is None else grace
+    read_end, write_end = os.pipe()
+    os.set_blocking(write_end, False)
+    old = signal.set_wakeup_fd(write_end, warn_on_full_buffer=False)
+    if old != -1:
+        signal.set_wakeup_fd(old)
+        os.close(read_end)
+        os.close(write_end)
+        yield
+        return
+
+    def watch() -> None:
+        try:
+            while True:
+                try:
+                    data = os.read(read_end, 64)
+                except OSError:
+                    return
+                if not data:
+                    return  # the block ended without SIGTERM
+                if signal.SIGTERM in data:
+                    break
+        finally:
+            os.close(read_end)
+        time.sleep(grace)
+        os.write(2, (f"psph: process {os.getpid()} got SIGTERM and its run has not ended "
+                     f"within {grace:g} s (its main thread is blocked in an MPI call or "
+                     "compiled code); the process ends now\n").encode())
+        os._exit(128 + signal.SIGTERM)
+
+    threading.Thread(target=watch, name="psph-sigterm-backstop", daemon=True).start()
+    _RUNS_SIGNALS["pipe"] = (read_end, write_end)
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        solver.pre_step_callbacks.remove(raise_if_caught)
+        _RUNS_SIGNALS.pop("pipe", None)
+        signal.set_wakeup_fd(-1)
+        os.close(write_end)
 
 
 def peak_rss_mib() -> float:
@@ -917,13 +1041,16 @@ class Application:
             set_parallel_reducer(None)
         else:
             install_parallel_reducer(self.comm)
-        if self.comm.size > 1:
+        # An uncaught exception ends the whole MPI job: this run's ranks, and
+        # for a run on a one-rank communicator inside a larger job (one of
+        # several serial runs, say) the job's, whose other ranks may wait for
+        # this one in their own collectives (the hook of
+        # psph.parallel.guard.guard_from_start, kept).
+        job = self.comm if self.comm.size > 1 else get_communicator()
+        if job.size > 1:
             from ..parallel.guard import install_abort_on_exception
-            if getattr(sys.excepthook, "psph_abort_comm", None) is not self.comm:
-                install_abort_on_exception(self.comm)
-        else:
-            from ..parallel.guard import drop_start_guard
-            drop_start_guard()
+            if getattr(sys.excepthook, "psph_abort_comm", None) is not job:
+                install_abort_on_exception(job)
         # A crash in compiled code (a segmentation fault: an equation that
         # indexes past an array, a C library) prints where Python was, on the
         # rank that crashed, before the process dies (and the launcher ends
@@ -1406,11 +1533,15 @@ class Application:
                 solver.solve()
         except KeyboardInterrupt as exc:
             last = solver.last_output
-            logger.error("psph: interrupted (Ctrl-C) at iteration %d, t = %.6g; %s",
-                         solver.iteration, solver.t,
+            logger.error("psph: %s at iteration %d, t = %.6g; %s",
+                         _how(exc), solver.iteration, solver.t,
                          f"the last complete output file is {last} (continue with "
                          f"--restart {last})" if last else "no output file was written")
             exc.psph_reported = True  # type: ignore[attr-defined]
+            self._write_stopped_info(start, _how(exc))
+            raise
+        except BaseException as exc:
+            self._write_stopped_info(start, f"{type(exc).__name__}: {exc}")
             raise
         finally:
             if self.probes is not None:
@@ -1480,8 +1611,25 @@ class Application:
         # read_info on all ranks): none goes on before it is complete.
         self.comm.barrier()
 
+    def _write_stopped_info(self, start: float, why: str) -> None:
+        """A run that stopped (Ctrl-C, SIGTERM, an error) left the info file
+        that set-up wrote: no iteration, no output, as if nothing had run.
+        Rank 0 records how far it got and why it stopped, with no collective
+        (the other ranks may be anywhere); a failure to write (a full disk)
+        leaves the run's own error to say what happened."""
+        s = self.solver
+        if s is None or self.comm.rank != 0:
+            return
+        try:
+            self._write_info_file(s, time.perf_counter() - start, False, [peak_rss_mib()],
+                                  None, None, stopped=why)
+        except Exception:  # noqa: BLE001 - the run's own error goes on
+            logger.debug("psph: could not record the stopped run in %s", self.info_filename,
+                         exc_info=True)
+
     def _write_info_file(self, s: Any, wall: float, completed: bool | None, rss: Any,
-                         per_rank: Any, removed: dict[str, int]) -> None:
+                         per_rank: Any, removed: dict[str, int] | None,
+                         stopped: str | None = None) -> None:
         info = {"fname": self.fname, "output_dir": os.path.abspath(self.output_dir),
                 "t": s.t, "tf": s.tf, "iterations": s.iteration, "wall_time": wall,
                 # (after a restart "wall_time" is the restarted part)
@@ -1491,9 +1639,12 @@ class Application:
                 "completed": bool(s._done()) if completed is None else completed,
                 "cpu_time": wall,
                 "last_output": s.last_output, "peak_rss_mib": rss}
-        if s.out_of_bounds == "remove":
+        if s.out_of_bounds == "remove" and removed is not None:
             # the particles that left the domain (out_of_bounds="remove")
             info["removed"] = removed
+        if stopped is not None:
+            # (a run that stopped before its end: what stopped it)
+            info["stopped"] = stopped
         record = getattr(self, "restart_record", None)
         if record is not None:
             info["restart"] = record

@@ -31,6 +31,7 @@ import math
 import os
 import sys
 import time
+import zlib
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
@@ -40,6 +41,7 @@ from ..base.kernels import CubicSpline
 from ..base.nnps import LinkedListNNPS
 from ..base.particle_array import ParticleArray
 from ..base.protocols import HaloRefresher, Kernel, NeighbourSearch
+from ..base.read_only import run_callbacks, union_of_writes
 from ..base.reduce_array import reducing_with
 from ..parallel.communicator import Communicator, SerialCommunicator
 from ..parallel.load_balance import LoadBalancer
@@ -105,6 +107,13 @@ def _say_no_effect(call: str, setting: str) -> None:
     """Say that PySPH's ``call`` changes nothing, and why
     (:data:`OUTPUT_SETTINGS_WITHOUT_EFFECT`)."""
     logger.info("psph: %s changes nothing: %s", call, OUTPUT_SETTINGS_WITHOUT_EFFECT[setting])
+
+
+def _writes_key(stale: dict[str, set[str]]) -> int:
+    """A number that is the same on two ranks when their ``stale`` sets are
+    (CRC-32 of their sorted listing)."""
+    listing = ";".join(f"{k}:{','.join(sorted(v))}" for k, v in sorted(stale.items()))
+    return zlib.crc32(listing.encode())
 
 
 class SolverSettingsError(ValueError):
@@ -431,6 +440,30 @@ class Solver:
         return ae
 
     # -- set-up ---------------------------------------------------------------------
+    @staticmethod
+    def _refuse_neighbour_writes(ae: AccelerationEval, pm: Any, domain: Any,
+                                 openmp: bool) -> None:
+        """A loop that adds to its neighbours (``s_<prop>``, warned of at code
+        generation) is right in one thread without copies only: on several
+        ranks a neighbour may be another rank's particle, in a periodic
+        domain a ghost (the write goes to the copy and is lost), and OpenMP
+        threads race on it. There it is an error."""
+        if not ae.plan.neighbour_writes:
+            return
+        where = []
+        if pm is not None and pm.comm.size > 1:
+            where.append(f"on {pm.comm.size} MPI ranks")
+        if pm is None and getattr(domain, "is_periodic", False):
+            where.append("in a periodic domain")
+        if openmp:
+            where.append("with OpenMP threads")
+        if where:
+            from ..codegen.translator import CodeGenerationError
+            raise CodeGenerationError(
+                f"{' and '.join(where)}: {ae.plan.neighbour_writes[0]} (the run would "
+                "differ from a serial one in one thread; such a run is allowed, with the "
+                "warning)")
+
     def setup(self, particles: Sequence[ParticleArray], equations: Sequence[Any],
               nnps: NeighbourSearch | None = None, kernel: Kernel | None = None,
               fixed_h: bool = True,
@@ -467,6 +500,7 @@ class Solver:
                                halo=halo, domain_updater=updater, openmp=openmp,
                                add_properties=add_properties,
                                compile_hook=self._compile_hook, symmetric=symmetric)
+        self._refuse_neighbour_writes(ae, pm, getattr(nnps, "domain", None), openmp)
         domain = getattr(nnps, "domain", None)
         if pm is None and hasattr(domain, "set_ghost_props"):
             # Kept periodic ghosts are refreshed with what the passes read.
@@ -538,6 +572,13 @@ class Solver:
         if self.tf < self.t - 1e-12 * max(1.0, abs(self.t)):
             bad(f"the final time tf = {self.tf:.6g} is before the current time t = "
                 f"{self.t:.6g}{where}: there is nothing to run; give a later final time")
+        if self.restarted and self.max_steps is not None and \
+                0 <= self.max_steps < self.iteration:
+            # (it ran no step and said only "0 steps")
+            bad(f"max_steps = {self.max_steps} is below the iteration {self.iteration} of "
+                "the restart file: there is nothing to run; max_steps (--max-steps) "
+                "counts the iterations from the run's start, not from the restart: give "
+                f"more than {self.iteration}")
 
     def _check_kernel(self) -> None:
         """The kernel must be an instance (not its class) made for the
@@ -692,6 +733,10 @@ class Solver:
                               parameters=self.parameters, compress=self.compress_output,
                               mpi_comm=comm if comm.size > 1 else None,
                               buffer_bytes=self.io_buffer_bytes)
+            # Complete and renamed on every rank's return: a Ctrl-C or SIGTERM
+            # from here on (the XDMF update reads the file back) names it as
+            # the last complete output, not the one before.
+            self.last_output = written
             if comm.rank == 0:
                 io.update_xdmf(self.output_directory, self.fname, cache=self._xdmf_cache,
                                buffer_bytes=self.io_buffer_bytes)
@@ -784,6 +829,20 @@ class Solver:
             left = by_time if left is None else min(left, by_time)
         return left
 
+    def _warn_restart_at_its_end(self) -> None:
+        """A restart whose state is exactly at the run's end (its iteration
+        is ``max_steps``, or its time ``tf``) runs no step; it said only "0
+        steps" (``max_steps`` counts the iterations from the run's start, not
+        from the restart, as PySPH's)."""
+        if self.max_steps is not None and self.iteration >= self.max_steps:
+            why = (f"max_steps = {self.max_steps} (--max-steps counts the iterations from the "
+                   "run's start, not from the restart)")
+        else:
+            why = f"tf = {self.tf:g}"
+        logger.warning("psph: the restart file's state (iteration %d, t = %.6g) is already at "
+                       "the end of the run, %s: no step is run; raise it to go on",
+                       self.iteration, self.t, why)
+
     def _done(self) -> bool:
         if self.max_steps is not None and self.iteration >= self.max_steps:
             return True
@@ -825,6 +884,8 @@ class Solver:
         else:
             # What was read from the file, before a step spreads a bad value.
             self.check_health(all_props=True, when="in the state loaded for the restart")
+            if self._done() and self.rank == 0:
+                self._warn_restart_at_its_end()
         self.update_particle_time()
         just_wrote = True
         start = time.perf_counter()
@@ -835,8 +896,8 @@ class Solver:
         ae.take_pass_seconds()
         comm = self.comm
         while not self._done():
-            for cb in self.pre_step_callbacks:
-                cb(self)
+            if self.pre_step_callbacks:
+                run_callbacks(self.pre_step_callbacks, self.particles, self)
             # The step's own work, waits in collectives left out, is the
             # load the balancer measures.
             step_start, comm_start = time.perf_counter(), comm.comm_time
@@ -857,8 +918,7 @@ class Solver:
             if self.reorder_freq > 0 and self.iteration % self.reorder_freq == 0:
                 self.reorder_particles()
             if self.post_step_callbacks:
-                for cb in self.post_step_callbacks:
-                    cb(self)
+                run_callbacks(self.post_step_callbacks, self.particles, self)
                 self.check_health(when="after the post-step callbacks", remove_leaving=True)
             just_wrote = False
             if self._output_due(previous_t):
@@ -874,36 +934,52 @@ class Solver:
         if progress is not None:
             progress.close()
 
-    def _writes_only_what_the_plan_says(self) -> bool:
-        """Whether every step writes only what the compiled plan says
-        (:attr:`~psph.codegen.plan.ModulePlan.stale_at_update`): no Python
-        among the groups, psph's own integrator (a user's ``one_timestep``
-        may write anything) and no callback of the user's. psph's own
-        callbacks that only read carry ``psph_reads_only``."""
+    def _step_writes(self) -> tuple[dict[str, set[str]], dict[str, set[str]]] | None:
+        """What every step can leave stale on the MPI copies and what it can
+        write, per array, when every step writes only what the compiled plan
+        (:attr:`~psph.codegen.plan.ModulePlan.stale_at_update`,
+        :attr:`~psph.codegen.plan.ModulePlan.written`) and the callbacks'
+        declarations (:func:`psph.base.read_only.reads_only`,
+        :func:`~psph.base.read_only.writes_only`: enforced) say; None when
+        something may write anything: Python among the groups, a user's
+        integrator class (its ``one_timestep``) or a callback that declares
+        nothing."""
         plan = self._ae.plan
         if plan.stale_at_update is None:
-            return False
+            return None
         if not type(self._integ).__module__.startswith("psph."):
-            return False
+            return None
         callbacks = list(self.pre_step_callbacks) + list(self.post_step_callbacks) + \
             list(getattr(self._integ, "post_stage_callbacks", []))
-        return all(getattr(cb, "psph_reads_only", False) for cb in callbacks)
+        declared = union_of_writes(callbacks)
+        if declared is None:
+            return None
+        stale = {k: set(v) for k, v in plan.stale_at_update.items()}
+        written = {k: set(v) for k, v in plan.written.items()}
+        for name, props in declared.items():
+            stale.setdefault(name, set()).update(props)
+            written.setdefault(name, set()).update(props)
+        return stale, written
 
     def _narrow_domain_updates(self) -> None:
         """Let the MPI halos' domain update refresh only what a step can leave
         stale on the copies, and test only the arrays a step can move
         (:meth:`psph.parallel.manager.ParallelManager.set_step_writes`), when
-        every step writes only what the plan says; else everything, as
-        before. The ranks agree (one allreduce per run): a callback added on
-        some ranks only must not give them different refreshes."""
+        every step writes only what the plan and the callbacks' declarations
+        say (:meth:`_step_writes`); else everything, as before. The ranks
+        agree (one allreduce per run): a callback added on some ranks only,
+        or declared differently, must not give them different refreshes."""
         pm = self.parallel_manager
         if pm is None:
             return
-        narrow = self._writes_only_what_the_plan_says()
-        narrow = bool(self.comm.allreduce(int(narrow), "min"))
-        plan = self._ae.plan
-        if narrow:
-            pm.set_step_writes(plan.stale_at_update, plan.written)
+        writes = self._step_writes()
+        # [narrow, key, -key] reduced by min: all narrow, and the same key
+        # (min key == max key) on every rank
+        key = _writes_key(writes[0]) if writes is not None else 0
+        agreed = np.asarray(self.comm.allreduce(
+            np.array([int(writes is not None), key, -key], dtype=np.int64), "min"))
+        if writes is not None and agreed[0] == 1 and agreed[1] == -agreed[2]:
+            pm.set_step_writes(*writes)
         else:
             pm.set_step_writes(None, None)
 
