@@ -998,6 +998,39 @@ print("not reached")
 """
 
 
+_CAUGHT_SCRIPT = """
+import os, signal, time
+from psph.solver import application
+
+def handler(signum, frame):
+    raise application.Terminated
+
+signal.signal(signal.SIGTERM, handler)  # as the run's own handler
+try:
+    with application._backstop_after_sigterm(0.5):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(60)
+except KeyboardInterrupt:
+    pass
+time.sleep(2.0)  # the script goes on after the run it stopped
+print("went on")
+"""
+
+
+def test_a_script_that_goes_on_after_a_terminated_run_keeps_its_process(tmp_path):
+    """The watcher ended the process 30 s after a SIGTERM even when the run
+    had acted on it (its block had ended) and the script went on."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "caught.py"
+    script.write_text(_CAUGHT_SCRIPT)
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert run.stdout.strip() == "went on" and "got SIGTERM" not in run.stderr
+
+
 def test_sigterm_ends_a_process_whose_main_thread_never_acts_on_it(tmp_path):
     """With psph's handler, SIGTERM acts only when the main thread runs
     Python code; one blocked for good would have kept a process that SIGTERM

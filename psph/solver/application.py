@@ -456,7 +456,7 @@ def _backstop_after_sigterm(grace: float | None = None) -> Iterator[None]:
     comes, an endless loop in compiled code) would ignore the SIGTERM that
     used to end the process. A thread woken by the signal (through the
     :func:`signal.set_wakeup_fd` pipe) ends the process with status 143 if
-    it still runs ``grace`` seconds later. Nothing is done where the wakeup
+    the block has not ended ``grace`` seconds later. Nothing is done where the wakeup
     descriptor is someone else's (an event loop's). Main thread only."""
     grace = SIGTERM_GRACE if grace is None else grace
     read_end, write_end = os.pipe()
@@ -468,6 +468,11 @@ def _backstop_after_sigterm(grace: float | None = None) -> Iterator[None]:
         os.close(write_end)
         yield
         return
+
+    # set when the block ends: the main thread ran Python code after the
+    # signal, so it is not blocked; what it does next (a script that catches
+    # the Terminated and works on) is its own
+    ended = threading.Event()
 
     def watch() -> None:
         try:
@@ -482,7 +487,8 @@ def _backstop_after_sigterm(grace: float | None = None) -> Iterator[None]:
                     break
         finally:
             os.close(read_end)
-        time.sleep(grace)
+        if ended.wait(grace):
+            return
         os.write(2, (f"psph: process {os.getpid()} got SIGTERM and its run has not ended "
                      f"within {grace:g} s (its main thread is blocked in an MPI call or "
                      "compiled code); the process ends now\n").encode())
@@ -493,6 +499,7 @@ def _backstop_after_sigterm(grace: float | None = None) -> Iterator[None]:
     try:
         yield
     finally:
+        ended.set()
         _RUNS_SIGNALS.pop("pipe", None)
         signal.set_wakeup_fd(-1)
         os.close(write_end)
