@@ -75,11 +75,11 @@ def test_periodic_domain_points_on_the_boundary(method):
 POINTS = dict(x=np.full(5, 0.01), y=np.linspace(0.1, 0.9, 5))
 
 
-def sampling_shear(sample, **options):
+def sampling_shear(sample, declare=None, **options):
     """The periodic shear wave with a tool that keeps an Interpolator over
     its fluid at :data:`POINTS` (made at the first step, with ``options``,
     updated after) and calls ``sample(fluid, interpolator)`` after every
-    step."""
+    step (its post_step decorated with ``declare``, e.g. ``reads_only``)."""
     from periodic_app import PeriodicShear
 
     from psph.solver.tools import Tool
@@ -97,6 +97,9 @@ def sampling_shear(sample, **options):
                 self.interp.update()
             sample(fluid, self.interp)
 
+        if declare is not None:
+            post_step = declare(post_step)
+
     class Sampled(PeriodicShear):
         def create_tools(self):
             return [Sample(self)]
@@ -104,15 +107,51 @@ def sampling_shear(sample, **options):
     return Sampled
 
 
-def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path):
+@pytest.mark.parametrize("method", ["shepard", "order1"])
+def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path, method):
     """A user's Interpolator over a periodic run's arrays (a tool after each
     step) reads the kept periodic ghosts: they must be those of now, with
     every property (the run keeps on them only what its equations read, and
     refreshes them when it next needs them). Near the faces it gives what
     the same interpolation over the real particles alone, with fresh
-    ghosts, gives."""
+    ghosts, gives. ``'order1'`` computes the sources' summation densities
+    first, on the ghosts too: a ghost near the layer's outer edge summed
+    only part of its neighbours (u 2.9e-8 off), until the ghosts got their
+    originals' densities before the next group, as a run's do."""
 
     from psph.base.nnps import DomainManager
+
+    got, want = [], []
+
+    def sample(fluid, interp):
+        got.append([interp.interpolate(p) for p in ("au", "u", "p")])
+        real = fluid.extract_particles(np.arange(fluid.num_real_particles))
+        fresh = Interpolator([real], **POINTS, method=method, domain_manager=DomainManager(
+            xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0, periodic_in_x=True,
+            periodic_in_y=True))
+        want.append([fresh.interpolate(p) for p in ("au", "u", "p")])
+
+    Sampled = sampling_shear(sample, method=method)
+
+    Sampled(fname="sampled").run(["--nx", "12", "--max-steps", "3", "--disable-output",
+                                  "-q", "--no-progress", "-d", str(tmp_path)])
+    assert len(got) == 3
+    for step, (g, w) in enumerate(zip(got, want)):
+        for name, a, b in zip(("au", "u", "p"), g, w):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(),
+                                       err_msg=f"{name} after step {step + 1}")
+
+
+def test_an_interpolator_in_a_callback_declared_read_only(tmp_path):
+    """A sampling tool whose post_step is declared ``@reads_only`` (the
+    particles read-only during the call): serially its Interpolator added
+    ``temp_prop`` to the run's array and wrote it and the periodic ghosts, a
+    CallbackWriteError, where on MPI ranks (over copies) it worked. It now
+    interpolates over copies, with the same values as over the arrays
+    themselves; ``'order1'``, which leaves its densities in ``rho``, is
+    refused as on the ranks."""
+    from psph.base.nnps import DomainManager
+    from psph.base.read_only import CallbackWriteError, reads_only
 
     got, want = [], []
 
@@ -124,15 +163,19 @@ def test_an_interpolator_in_a_periodic_run_reads_current_ghosts(tmp_path):
             periodic_in_y=True))
         want.append([fresh.interpolate(p) for p in ("au", "u", "p")])
 
-    Sampled = sampling_shear(sample)
-
-    Sampled(fname="sampled").run(["--nx", "12", "--max-steps", "3", "--disable-output",
-                                  "-q", "--no-progress", "-d", str(tmp_path)])
-    assert len(got) == 3
+    argv = ["--nx", "12", "--max-steps", "3", "--disable-output", "-q", "--no-progress",
+            "-d", str(tmp_path)]
+    app = sampling_shear(sample, declare=reads_only)(fname="sampled")
+    app.run(argv)
+    assert len(got) == 3 and "temp_prop" not in app.particles[0].properties
     for step, (g, w) in enumerate(zip(got, want)):
         for name, a, b in zip(("au", "u", "p"), g, w):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(),
                                        err_msg=f"{name} after step {step + 1}")
+    assert np.abs(got[-1][1]).max() > 0.1
+    with pytest.raises(CallbackWriteError, match="declared to only read the particles"):
+        sampling_shear(lambda fluid, interp: interp.interpolate("u"), declare=reads_only,
+                       method="order1")(fname="sampled").run(argv)
 
 
 def whole_copy(comm, pa):
@@ -182,6 +225,42 @@ def test_an_interpolator_over_a_parallel_runs_arrays_equals_serial(tmp_path_fact
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(),
                                        err_msg=f"{name} after step {step + 1}")
     assert np.abs(got[-1][1]).max() > 0.1  # (a flow, not zeros everywhere)
+
+
+@pytest.mark.mpi
+def test_an_order1_sample_keeps_the_runs_cut_refresh_and_fresh_copies(tmp_path_factory):
+    """``'order1'`` leaves its summation densities in the sources' ``rho``
+    (each rank its own particles'). A sampling tool declared
+    ``@writes_only(fluid=["rho"])`` keeps the run's cut domain updates, and
+    the densities reach the halo copies at once. Before, the interpolation
+    turned the cut off for the rest of the run (every update refreshed
+    every property) and the copies got them only at the next update."""
+    from psph.base.particle_array import Remote
+    from psph.base.read_only import writes_only
+    from psph.parallel.communicator import get_communicator
+
+    comm = get_communicator()
+    stale = []
+
+    def sample(fluid, interp):
+        interp.interpolate("u")
+        n = fluid.num_real_particles
+        owners = {}
+        for gids, rhos in comm.allgather((np.array(fluid.get_carray("gid")[:n]),
+                                          np.array(fluid.get_carray("rho")[:n]))):
+            owners.update(zip(gids.tolist(), rhos.tolist()))
+        tag, gid, rho = fluid.get("tag", "gid", "rho", only_real_particles=False)
+        copies = np.flatnonzero(tag == Remote)
+        assert copies.size
+        stale.extend(int(gid[i]) for i in copies if rho[i] != owners[int(gid[i])])
+
+    Sampled = sampling_shear(sample, declare=writes_only(fluid=["rho"]), method="order1")
+    out = comm.bcast(str(tmp_path_factory.mktemp("interp")) if comm.rank == 0 else None)
+    app = Sampled(fname="sampled")
+    app.run(["--nx", "12", "--max-steps", "3", "--disable-output", "-q", "--no-progress",
+             "-d", out])
+    assert not stale, f"copies whose rho is not their original's: gids {stale[:5]}"
+    assert app.solver.parallel_manager._stale is not None, "the domain updates were not cut"
 
 
 def two_arrays(seed=3, periodic=False):
@@ -313,19 +392,9 @@ def test_a_rank_that_does_not_interpolate_ends_the_job_not_a_hang(tmp_path):
     """Interpolation over a run's arrays is collective: when one rank never
     calls it, the others do not wait forever (the collective watchdog sees
     the rank that ended and ends the job, naming it)."""
-    import subprocess
-    import sys
-    import textwrap
+    from test_parallel_guard import run_on_two_ranks
 
-    from test_parallel_guard import clean_env
-
-    from psph.parallel.launcher import mpiexec_command
-
-    script = tmp_path / "one_rank.py"
-    script.write_text(textwrap.dedent(ONE_RANK_CALLS))
-    out = subprocess.run([*mpiexec_command(2), sys.executable, str(script)], env=clean_env(),
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    text = out.stdout + out.stderr
+    out, text = run_on_two_ranks(tmp_path, "one_rank.py", ONE_RANK_CALLS, timeout=120)
     assert out.returncode != 0, text
     assert "but rank 1 has exited" in out.stderr, text
     assert "not reached" not in out.stdout, text
