@@ -34,10 +34,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import statistics
 import sys
-import tempfile
 import time
 from typing import Any
 
@@ -55,15 +53,10 @@ def main() -> None:
     p.add_argument("example_args", nargs=argparse.REMAINDER)
     args = p.parse_args()
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from profile_dam_break import load_scene
+    from profile_dam_break import measure_in_a_temporary_directory
 
-    app = load_scene(args.example)()
-    out = os.path.join(tempfile.gettempdir(), f"psph-read-only-{os.getppid()}")
-    os.makedirs(out, exist_ok=True)
-    try:
-        measure(app, out, args)
-    finally:
-        shutil.rmtree(out, ignore_errors=True)
+    measure_in_a_temporary_directory(args.example, "psph-read-only",
+                                     lambda app, out: measure(app, out, args))
 
 
 def timed(cb: Any, seconds: list[float], declare: bool, comm: Any) -> Any:

@@ -69,6 +69,23 @@ def load_scene(path: str) -> type:
     return classes[-1]
 
 
+def measure_in_a_temporary_directory(example: str, prefix: str,
+                                     measure: Callable[[Any, str], None]) -> None:
+    """Make the example's scene and call ``measure(app, out)`` with a fresh
+    output directory ``out`` under the temporary directory, removed
+    afterwards (the run's log, .info and lock: nothing of it is kept)."""
+    import shutil
+    import tempfile
+
+    app = load_scene(example)()
+    out = os.path.join(tempfile.gettempdir(), f"{prefix}-{os.getppid()}")
+    os.makedirs(out, exist_ok=True)
+    try:
+        measure(app, out)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
 class Timers:
     """Accumulated seconds and calls per label."""
 

@@ -15,11 +15,9 @@ def test_it_times_both_ways_and_leaves_no_run_directory(tmp_path):
     """Both ways are timed, and the run's directory (its log, .info and
     lock, under the temporary directory) is gone afterwards: one was left
     behind in /tmp by every run."""
-    drop = ("PMI_", "PMIX_", "HYDRA_", "MPI", "OMPI_", "MPICH_", "I_MPI_", "SLURM_")
-    env = {k: v for k, v in os.environ.items()
-           if not k.upper().startswith(drop) and k != "PSPH_NO_MPI"}
-    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
-    env["TMPDIR"] = str(tmp_path)
+    from test_parallel_guard import clean_env
+
+    env = clean_env(tmp_path)
     proc = subprocess.run([*mpiexec_command(2), sys.executable, SCRIPT, "--warmup", "3",
                            "--rounds", "1", "--calls", "2", "--", "--dx", "0.1"],
                           capture_output=True, text=True, env=env, timeout=600)

@@ -15,11 +15,9 @@ def test_it_times_both_ways_with_the_cut_only_when_declared(tmp_path):
     """Both ways are timed on both ranks; the declared way keeps the cut
     refresh and the undeclared one does not, and sends more; no run
     directory is left behind."""
-    drop = ("PMI_", "PMIX_", "HYDRA_", "MPI", "OMPI_", "MPICH_", "I_MPI_", "SLURM_")
-    env = {k: v for k, v in os.environ.items()
-           if not k.upper().startswith(drop) and k != "PSPH_NO_MPI"}
-    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
-    env["TMPDIR"] = str(tmp_path)
+    from test_parallel_guard import clean_env
+
+    env = clean_env(tmp_path)
     proc = subprocess.run([*mpiexec_command(2), sys.executable, SCRIPT, "--warmup", "2",
                            "--blocks", "2", "--block", "3", "--rounds", "1", "--",
                            "--dx", "0.03"],

@@ -66,10 +66,16 @@ EXIT_BEFORE_SETUP = """
 """
 
 
-def clean_env():
+def clean_env(tmpdir=None):
+    """The environment for a new MPI job of psph: none of this job's MPI or
+    launcher variables, nor PSPH_NO_MPI; psph importable from this tree;
+    ``tmpdir`` (if given) its temporary directory."""
     drop = ("PMI_", "PMIX_", "HYDRA_", "MPI", "OMPI_", "MPICH_", "I_MPI_", "SLURM_")
-    env = {k: v for k, v in os.environ.items() if not k.upper().startswith(drop)}
+    env = {k: v for k, v in os.environ.items()
+           if not k.upper().startswith(drop) and k != "PSPH_NO_MPI"}
     env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    if tmpdir is not None:
+        env["TMPDIR"] = str(tmpdir)
     return env
 
 
