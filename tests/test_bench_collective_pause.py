@@ -6,20 +6,14 @@ import re
 import subprocess
 import sys
 
+from test_parallel_guard import clean_env
+
 from psph.parallel.launcher import mpiexec_command
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "scripts", "bench_collective_pause.py")
 ROW = re.compile(r"pause +(\d+) us  (\S+) +latency after the last entry +([\d.]+)  "
                  r"in the call +([\d.]+)")
-
-
-def clean_env():
-    drop = ("PMI_", "PMIX_", "HYDRA_", "MPI", "OMPI_", "MPICH_", "I_MPI_", "SLURM_")
-    env = {k: v for k, v in os.environ.items()
-           if not k.upper().startswith(drop) and k != "PSPH_NO_MPI"}
-    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
-    return env
 
 
 def test_every_pause_and_call_has_a_row_and_the_latency_leaves_the_waits_out():
