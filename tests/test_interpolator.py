@@ -263,6 +263,24 @@ def test_an_order1_sample_keeps_the_runs_cut_refresh_and_fresh_copies(tmp_path_f
     assert app.solver.parallel_manager._stale is not None, "the domain updates were not cut"
 
 
+def distributed_two_arrays(comm, periodic, seed=3):
+    """:func:`two_arrays` whole (the serial reference), spread over the
+    ranks by a ParallelManager (the run's kernel radius 2 h; periodic in x
+    with ``periodic``), and the manager."""
+    from psph.parallel.manager import ParallelManager
+    from psph.parallel.periodic import PeriodicBox
+
+    serial_arrays = two_arrays(seed=seed, periodic=periodic)
+    parts = list(two_arrays(seed=seed, periodic=periodic))
+    if comm.rank:
+        for pa in parts:
+            pa.remove_particles(np.arange(pa.get_number_of_particles()))
+    box = PeriodicBox(xmin=0.0, xmax=1.0, periodic_in_x=True) if periodic else None
+    pm = ParallelManager(parts, dim=2, radius_scale=2.0, comm=comm, domain=box)
+    pm.distribute()
+    return serial_arrays, parts, pm  # (keep pm: the arrays know it by a weak reference)
+
+
 def two_arrays(seed=3, periodic=False):
     """A fluid block and a wall below it, jittered, with fields that vary
     (the same on every rank); ``periodic``: a lattice that repeats in x
@@ -296,18 +314,9 @@ def test_every_method_over_distributed_arrays_equals_serial(periodic):
     all get a ValueError (none waits)."""
     from psph.base.nnps import DomainManager
     from psph.parallel.communicator import get_communicator
-    from psph.parallel.manager import ParallelManager
-    from psph.parallel.periodic import PeriodicBox
 
     comm = get_communicator()
-    serial_arrays = two_arrays(periodic=periodic)
-    parts = list(two_arrays(periodic=periodic))
-    if comm.rank:
-        for pa in parts:
-            pa.remove_particles(np.arange(pa.get_number_of_particles()))
-    box = PeriodicBox(xmin=0.0, xmax=1.0, periodic_in_x=True) if periodic else None
-    pm = ParallelManager(parts, dim=2, radius_scale=2.0, comm=comm, domain=box)
-    pm.distribute()
+    serial_arrays, parts, pm = distributed_two_arrays(comm, periodic)
     assert comm.allreduce(int(parts[0].num_real_particles < 540), "sum") == comm.size
     rng = np.random.default_rng(8)
     points = dict(x=rng.uniform(-0.05, 1.05, 60), y=rng.uniform(-0.12, 0.65, 60))
@@ -427,20 +436,11 @@ def test_order1_over_distributed_arrays_gathers_no_particles(periodic):
 
     from psph.base.nnps import DomainManager
     from psph.parallel.communicator import get_communicator
-    from psph.parallel.manager import ParallelManager
-    from psph.parallel.periodic import PeriodicBox
     from psph.tools.interpolator import InterpolateSPH
 
     comm = get_communicator()
-    serial_arrays = two_arrays(seed=5, periodic=periodic)
-    parts = list(two_arrays(seed=5, periodic=periodic))
-    total = sum(pa.get_number_of_particles() for pa in parts)
-    if comm.rank:
-        for pa in parts:
-            pa.remove_particles(np.arange(pa.get_number_of_particles()))
-    box = PeriodicBox(xmin=0.0, xmax=1.0, periodic_in_x=True) if periodic else None
-    pm = ParallelManager(parts, dim=2, radius_scale=2.0, comm=comm, domain=box)
-    pm.distribute()
+    serial_arrays, parts, pm = distributed_two_arrays(comm, periodic, seed=5)
+    total = sum(pa.get_number_of_particles() for pa in serial_arrays)
     rng = np.random.default_rng(4)
     points = dict(x=rng.uniform(-0.05, 1.05, 40), y=rng.uniform(-0.12, 0.65, 40))
     dm = DomainManager(xmin=0.0, xmax=1.0, periodic_in_x=True) if periodic else None
