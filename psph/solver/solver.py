@@ -500,8 +500,8 @@ class Solver:
                                halo=halo, domain_updater=updater, openmp=openmp,
                                add_properties=add_properties,
                                compile_hook=self._compile_hook, symmetric=symmetric)
-        self._refuse_neighbour_writes(ae, pm, getattr(nnps, "domain", None), openmp)
         domain = getattr(nnps, "domain", None)
+        self._refuse_neighbour_writes(ae, pm, domain, openmp)
         if pm is None and hasattr(domain, "set_ghost_props"):
             # Kept periodic ghosts are refreshed with what the passes read.
             domain.set_ghost_props(ae.plan.copy_properties)
