@@ -132,3 +132,90 @@ def test_view_into_a_closed_pipe_is_quiet(run_dir):
         os.close(write_end)
     assert run.returncode == 141, run.stderr
     assert run.stderr == ""
+
+
+def _tank_3d(tmp_path, dim_parameter=True):
+    """A 3D tank (floor and four side walls, two layers) holding a block of
+    still water: seen whole from above or from the side, walls cover it."""
+    dx = 0.1
+    g = np.arange(-2, 12) * dx + dx / 2
+    x, y, z = (a.ravel() for a in np.meshgrid(g, g, np.arange(-2, 8) * dx + dx / 2,
+                                              indexing="ij"))
+    wall = (x < 0) | (x > 1) | (y < 0) | (y > 1) | (z < 0)
+    water = ~wall & (z < 0.5)
+    boundary = get_particle_array(name="boundary", x=x[wall], y=y[wall], z=z[wall],
+                                  h=1.3 * dx, m=1.0)
+    fluid = get_particle_array(name="fluid", x=x[water], y=y[water], z=z[water],
+                               h=1.3 * dx, m=1.0, p=z[water])
+    path = str(tmp_path / "tank_0.hdf5")
+    io.dump(path, [fluid, boundary], {"t": 0.0, "dt": 0.1, "iteration": 0},
+            parameters={"dim": 3} if dim_parameter else None)
+    return path, dx
+
+
+def _drawn(monkeypatch, argv):
+    """Run ``psph plot`` and return the figure's axes as it is saved."""
+    import matplotlib.figure
+    seen = {}
+
+    def keep(fig, *args, **kwargs):
+        seen["ax"] = fig.axes[0]
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    assert main(argv) == 0
+    return seen["ax"]
+
+
+@pytest.mark.parametrize("dim_parameter", [True, False])
+def test_plot_of_a_3d_file_shows_the_fluid_not_the_walls(tmp_path, monkeypatch,
+                                                        dim_parameter):
+    """A 3D tank's plot is a section (x, z) through the middle: every fluid
+    particle drawn is seen, none lies under a wall particle drawn over it
+    (the x-y scatter of every particle drew the floor over all the water)."""
+    path, dx = _tank_3d(tmp_path, dim_parameter)
+    ax = _drawn(monkeypatch, ["plot", path, "--prop", "p", "-o", str(tmp_path / "t.png")])
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "z")
+    assert "section y = " in ax.get_title()
+    layers = {c.get_label(): c for c in ax.collections}
+    fluid, boundary = layers["fluid"], layers["boundary"]
+    pts = fluid.get_offsets()
+    assert len(pts) > 0 and fluid.get_zorder() > boundary.get_zorder()
+    # The water is 10 x 10 x 5 particles: the section holds one or two layers.
+    assert len(pts) in (50, 100)
+    walls = boundary.get_offsets()
+    assert len(walls) > 0  # the tank's outline in the section
+    gap = np.min(np.hypot(pts[:, None, 0] - walls[None, :, 0],
+                          pts[:, None, 1] - walls[None, :, 1]))
+    assert gap > 0.5 * dx
+    # Colour by p: the section's values, not the array's first ones.
+    assert np.allclose(np.sort(fluid.get_array()), np.sort(pts[:, 1]))
+
+
+def test_plot_of_a_3d_file_other_views(tmp_path, monkeypatch, capsys):
+    path, dx = _tank_3d(tmp_path)
+    out = str(tmp_path / "t.png")
+    ax = _drawn(monkeypatch, ["plot", path, "--axes", "xy", "--section", "0.25", "-o", out])
+    assert "section z = 0.25" in ax.get_title()
+    assert len({c.get_label(): c for c in ax.collections}["fluid"].get_offsets()) in (100, 200)
+    # A projection: every particle, the walls faint and under the fluid.
+    ax = _drawn(monkeypatch, ["plot", path, "--thickness", "inf", "-o", out])
+    layers = {c.get_label(): c for c in ax.collections}
+    assert "projected along y" in ax.get_title()
+    assert len(layers["fluid"].get_offsets()) == 500
+    assert layers["boundary"].get_alpha() < 0.5
+    assert layers["fluid"].get_zorder() > layers["boundary"].get_zorder()
+    # A section outside the particles, bad axes: one line naming them.
+    assert main(["plot", path, "--section", "5", "-o", out]) == 1
+    err = capsys.readouterr().err
+    assert "section y = 5" in err and "holds no particle" in err and "tank_0.hdf5" in err
+    assert main(["plot", path, "--axes", "xx", "-o", out]) == 1
+    assert "--axes 'xx'" in capsys.readouterr().err
+
+
+def test_plot_of_a_2d_file_is_unchanged_by_the_section_options(run_dir, monkeypatch, capsys):
+    out = str(run_dir / "p.png")
+    ax = _drawn(monkeypatch, ["plot", str(run_dir / "patch_10.hdf5"), "-o", out])
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "y")
+    assert len(ax.collections[0].get_offsets()) == 4 and ax.get_title() == "t = 1"
+    assert main(["plot", str(run_dir / "patch_10.hdf5"), "--section", "0", "-o", out]) == 1
+    assert "cut a 3D file" in capsys.readouterr().err

@@ -5,6 +5,7 @@
     psph run examples/dam_break.py [args...]   run a scene (same as python FILE)
     psph view FILE.hdf5                        what an output file holds
     psph plot FILE.hdf5 [--prop p] [-o out.png] scatter plot of the particles
+                                               (3D: a section, x-z, through the middle)
     psph dump-xdmf DIR [--fname NAME]          (re)write the XDMF for ParaView
     psph cache list | clear | dir              the compiled-module cache
 
@@ -71,20 +72,37 @@ def _cmd_plot(args: argparse.Namespace) -> int:
               f"per particle (array {vector[0]!r}): colour by a scalar property",
               file=sys.stderr)
         return 1
+    from .plot_view import PlotViewError, plot_view
+    try:
+        view = plot_view(data["arrays"], data.get("parameters") or {}, axes=args.axes,
+                         section=args.section, thickness=args.thickness)
+    except PlotViewError as exc:
+        print(f"psph plot: {args.file!r}: {exc}", file=sys.stderr)
+        return 1
     fig, ax = plt.subplots(figsize=(6, 5))
     sc = None
-    for name, pa in data["arrays"].items():
-        if pa.get_number_of_particles() == 0:
-            continue
+    projected = view.normal is not None and view.section is None
+    for av in view.arrays:
+        pa = data["arrays"][av.name]
+        # Walls under the moving arrays; faint where a projection would
+        # otherwise lay them over the fluid.
+        style = {"s": args.size, "label": av.name, "zorder": 1 if av.behind else 2}
+        if av.behind and projected:
+            style["alpha"] = 0.15
         if args.prop and args.prop in pa.properties:
-            sc = ax.scatter(pa.x, pa.y, c=pa.get(args.prop), s=args.size, label=name)
+            sc = ax.scatter(av.horizontal, av.vertical, c=pa.get(args.prop)[av.mask], **style)
         else:
-            ax.scatter(pa.x, pa.y, s=args.size, label=name)
+            ax.scatter(av.horizontal, av.vertical, **style)
     if sc is not None:
         fig.colorbar(sc, ax=ax, label=args.prop)
     ax.set_aspect("equal")
-    ax.set_title(f"t = {data['solver_data'].get('t', 0):.4g}")
-    ax.legend(loc="upper right")
+    ax.set_xlabel(view.axes[0])
+    ax.set_ylabel(view.axes[1])
+    title = f"t = {data['solver_data'].get('t', 0):.4g}"
+    if view.describe():
+        title += f"; {view.describe()}"
+    ax.set_title(title)
+    ax.legend(loc="best")
     out = args.output or os.path.splitext(args.file)[0] + ".png"
     fig.savefig(out, dpi=120)
     print(out)
@@ -146,8 +164,24 @@ def make_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("view", help="summarise an output file")
     v.add_argument("file")
     v.set_defaults(func=_cmd_view)
-    pl = sub.add_parser("plot", help="scatter plot of an output file")
+    pl = sub.add_parser(
+        "plot", help="scatter plot of an output file (3D: a section)",
+        description="Scatter plot of the particles of an output file. A 2D file is drawn "
+        "whole (x, y). A 3D file is cut: the plot shows the particles in a slab across "
+        "the third axis, through the middle of the particles by default, in the plane of "
+        "the two others (x horizontal, z up by default), so that the fluid inside a "
+        "tank is seen, not the tank's walls; the title names the section. Arrays that do "
+        "not move (walls) are drawn under those that do.")
     pl.add_argument("file")
+    pl.add_argument("--axes", default=None,
+                    help="the horizontal and vertical axes, e.g. xz (default xy in 2D, "
+                    "xz in 3D)")
+    pl.add_argument("--section", type=float, default=None,
+                    help="3D: where the section crosses the third axis (default the "
+                    "middle of the particles)")
+    pl.add_argument("--thickness", type=float, default=None,
+                    help="3D: the section's width (default the largest smoothing length "
+                    "h); inf draws every particle (walls faint, behind)")
     pl.add_argument("--prop", default=None, help="colour by this property")
     pl.add_argument("--size", type=float, default=2.0, help="marker size")
     pl.add_argument("-o", "--output", default=None, help="PNG file to write")
