@@ -8,7 +8,11 @@ rank when -1):
 - ``exit0``, ``exit3``: ``sys.exit(0)`` / ``sys.exit(3)`` in ``post_step``;
 - ``stall``: an endless loop in ``post_step``;
 - ``raise``: a ``RuntimeError`` in ``post_step``;
-- ``nan-x``: ``post_step`` sets the first particle's x to NaN.
+- ``nan-x``: ``post_step`` sets the first particle's x to NaN;
+- ``create``: a ``RuntimeError`` in ``create_particles`` (at start-up).
+
+A negative ``--fault-step`` is a bad option value (``consume_user_options``
+raises a ``ValueError``).
 
 ``--bad-mass negative|zero|nan`` and ``--z-offset Z`` spoil the particles.
 ``--hang-restart-read`` makes reading the restart file's metadata never
@@ -39,6 +43,8 @@ class FaultyShear(PeriodicShear):
         group.add_argument("--hang-restart-read", action="store_true")
 
     def consume_user_options(self):
+        if self.options.fault_step < 0:  # a bad option value, as scenes check theirs
+            raise ValueError(f"--fault-step must be >= 0, got {self.options.fault_step}")
         if self.options.hang_restart_read:
             import ctypes
 
@@ -49,6 +55,9 @@ class FaultyShear(PeriodicShear):
             io.file_info = lambda path: ctypes.PyDLL(None).sleep(600)
 
     def create_particles(self):
+        o = self.options
+        if o.fault == "create" and o.fault_rank in (-1, self.rank):
+            raise RuntimeError(f"injected fault in create_particles on rank {self.rank}")
         (fluid,) = super().create_particles()
         bad = {"negative": -1.0, "zero": 0.0, "nan": float("nan")}
         if self.options.bad_mass:

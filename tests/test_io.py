@@ -987,3 +987,88 @@ def test_set_aside_takes_no_file_of_another_run(tmp_path):
     assert moved == ["a_0.hdf5", "a_1.hdf5"]
     assert sorted(os.listdir(folder)) == ["a_0.hdf5", "a_1.hdf5", "plot_1.png", "x.csv"]
     assert sorted(os.listdir(tmp_path)) == ["a_superseded_1", "b_1.hdf5", "b_probes.csv"]
+
+
+# -- an MPI job that ends while an output file is being written -----------------------
+#: rank ``FAIL`` is interrupted (KeyboardInterrupt, as Ctrl-C or SIGTERM in
+#: the time loop) inside the collective write of an output file: rank 1
+#: while appending its rows, rank 0 while waiting for the others' parts.
+INTERRUPTED_WRITE = """
+    import os, sys
+    import numpy as np
+    from psph.base.utils import get_particle_array
+    from psph.parallel import get_communicator, install_abort_on_exception
+    from psph.solver import io
+    from psph.solver.io import writer
+
+    comm = get_communicator()
+    install_abort_on_exception(comm)
+    where, out = sys.argv[1], sys.argv[2]
+    if where == "append" and comm.rank == 1:
+        def append(*args, **kwargs):
+            raise KeyboardInterrupt
+        writer._append_hdf5 = append
+    if where == "wait" and comm.rank == 0:
+        recv = comm.recv
+        def interrupted(source, tag):
+            if tag == writer._TOKEN_TAG:
+                raise KeyboardInterrupt
+            return recv(source, tag)
+        comm.recv = interrupted
+    if where == "xdmf":
+        # rank 0 writes a file of its own (as the XDMF file) when rank 1
+        # ends the job; the job's ranks are known as Application knows them
+        io.atomic.set_job_writers(out, set(comm.allgather(os.getpid())))
+        if comm.rank == 0:
+            tmp = io.atomic.begin(os.path.join(out, "run.xdmf"), "XDMF file")
+            io.atomic.reserve_space(tmp, 100)
+            comm.barrier()
+            import time
+            time.sleep(60)
+        else:
+            comm.barrier()
+            raise KeyboardInterrupt
+    pa = get_particle_array(name="fluid", x=np.arange(4.0) + 4 * comm.rank, h=1.0, m=1.0)
+    io.dump(os.path.join(out, "run_1.hdf5"), [pa], {"t": 0.0, "dt": 0.1, "iteration": 1},
+            mpi_comm=comm)
+    print("not reached", flush=True)
+"""
+
+
+@pytest.mark.parametrize("where", ["append", "wait", "xdmf"])
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_an_interrupted_mpi_write_leaves_no_hidden_file(tmp_path, where, ranks):
+    """Ctrl-C under MPI while an output file was being written left its
+    hidden temporary file (``.run_1.hdf5.tmp-PID``) until the next run in
+    the directory: the rank that ends the job (MPI Abort) now removes the
+    temporaries it and the job's other ranks were writing."""
+    import subprocess
+    import sys
+    import textwrap
+
+    from test_parallel_guard import clean_env
+
+    from psph.parallel.launcher import mpiexec_command
+    script = tmp_path / "write.py"
+    script.write_text(textwrap.dedent(INTERRUPTED_WRITE))
+    out = tmp_path / "out"
+    out.mkdir()
+    run = subprocess.run([*mpiexec_command(ranks), sys.executable, str(script), where,
+                          str(out)], env=clean_env(), capture_output=True, text=True,
+                         timeout=60, cwd=tmp_path)
+    text = run.stdout + run.stderr
+    assert run.returncode != 0 and "not reached" not in text, text
+    assert "was interrupted (Ctrl-C, SIGINT); the whole job ends" in text, text
+    assert sorted(os.listdir(out)) == [], text
+
+
+def test_a_held_temporary_is_removed_by_discard_held_only_while_held(tmp_path):
+    from psph.solver.io import atomic
+    target = str(tmp_path / "a.hdf5")
+    tmp = atomic.begin(target, "file")
+    atomic.reserve_space(tmp, 10)
+    atomic.hold(tmp)
+    atomic.release(tmp)
+    assert atomic.discard_held() == [] and os.path.exists(tmp)
+    atomic.hold(tmp)
+    assert atomic.discard_held() == [tmp] and not os.path.exists(tmp)

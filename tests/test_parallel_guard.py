@@ -246,3 +246,61 @@ def test_a_crash_in_a_one_rank_run_inside_a_larger_job_ends_the_job(tmp_path):
     assert "psph: rank 1 of 2 failed: RuntimeError: boom in a one-rank run" in out.stderr, text
     assert "not reached" not in out.stdout, text
     assert time.monotonic() - start < 40, text
+
+
+FAULT_APP = os.path.join(ROOT, "tests", "fault_app.py")
+
+
+def run_fault_app(tmp_path, ranks, *args, timeout=120):
+    """tests/fault_app.py on ``ranks`` ranks (1: serially, no mpiexec)."""
+    launch = [] if ranks == 1 else mpiexec_command(ranks)
+    out = subprocess.run([*launch, sys.executable, FAULT_APP, "-q", "--no-progress",
+                          "--max-steps", "2", "-d", str(tmp_path / "out"), *args],
+                         env=clean_env(), capture_output=True, text=True, timeout=timeout,
+                         cwd=tmp_path)
+    return out, out.stdout + out.stderr
+
+
+@pytest.mark.parametrize("ranks", [1, 2, 3])
+def test_a_bad_option_value_is_said_once_as_argparse_says_it(tmp_path, ranks):
+    """A scene's own check of an option (a ValueError in
+    consume_user_options) printed its traceback once per rank; now one line,
+    ``PROG: error: MESSAGE``, and status 2 on every rank, as argparse's
+    errors; the job ends at once."""
+    out, text = run_fault_app(tmp_path, ranks, "--fault-step", "-1")
+    assert out.returncode == 2, text
+    assert out.stderr.strip() == "fault_app.py: error: --fault-step must be >= 0, got -1", text
+    # argparse's own errors too: once
+    out, text = run_fault_app(tmp_path, ranks, "--no-such-option")
+    assert out.returncode == 2 and text.count("unrecognized arguments: --no-such-option") == 1
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_a_start_up_error_on_every_rank_is_said_once(tmp_path, ranks):
+    """A missing restart file, a bad mass: every rank raises the same error
+    at start-up; it is printed once (one traceback, then the one line that
+    names it and the ranks), and every rank ends with status 1."""
+    missing = str(tmp_path / "nothere_10.hdf5")
+    out, text = run_fault_app(tmp_path, ranks, "--restart", missing)
+    assert out.returncode == 1, text
+    assert text.count("Traceback") == 1 and text.count("FileNotFoundError: psph") == 2, text
+    assert out.stderr.rstrip().splitlines()[-1] == (
+        f"psph: the run could not start on all {ranks} ranks: FileNotFoundError: psph "
+        f"output file {missing!r} does not exist; the whole job ends"), text
+    assert "failed:" not in text  # (the per-rank abort line of the guard)
+    out, text = run_fault_app(tmp_path, ranks, "--bad-mass", "negative")
+    assert out.returncode == 1, text
+    assert text.count("Traceback") == 1, text
+    assert f"psph: the run could not start on all {ranks} ranks: ValueError: array " \
+           "'fluid': particle gid 3 has mass m = -1.0" in text, text
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_a_start_up_error_on_one_rank_names_it_and_ends_every_rank(tmp_path, ranks):
+    out, text = run_fault_app(tmp_path, ranks, "--fault", "create", "--fault-rank", "1",
+                              timeout=60)
+    assert out.returncode == 1, text
+    assert text.count("Traceback") == 1 and "rank 1's traceback:" in text, text
+    assert out.stderr.rstrip().splitlines()[-1] == (
+        f"psph: the run could not start on rank 1 of {ranks}: RuntimeError: injected fault "
+        "in create_particles on rank 1; the whole job ends"), text

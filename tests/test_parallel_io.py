@@ -320,6 +320,11 @@ def test_solver_output_and_restart_on_any_rank_count(monkeypatch):
                          "--pfreq", "5"])
                 if io.buffer_stats.largest > 512:
                     problems.append(f"{k} ranks: a piece of {io.buffer_stats.largest} bytes")
+                # the run's ranks, whose temporaries an abort removes (test_io)
+                job = (os.path.abspath(os.path.join(base, f"w{k}")),
+                       frozenset(sub.allgather(os.getpid())))
+                if k > 1 and io.atomic._JOB != job:
+                    problems.append(f"{k} ranks: job writers {io.atomic._JOB}, not {job}")
             comm.barrier()
         for k in sizes:
             middle = os.path.join(base, f"w{k}", "dam_break_5.hdf5")

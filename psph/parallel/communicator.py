@@ -18,7 +18,7 @@ import contextlib
 import os
 import sys
 import time
-from typing import Any, ContextManager, List, Protocol, Sequence, Tuple
+from typing import Any, Callable, ContextManager, List, Protocol, Sequence, Tuple
 
 import numpy as np
 
@@ -195,6 +195,28 @@ class SerialCommunicator(_Timed):
 
     def wtime(self) -> float:
         return time.perf_counter()
+
+
+_BEFORE_ABORT: list[Callable[[], object]] = []
+
+
+def call_before_abort(clean_up: Callable[[], object]) -> None:
+    """Run ``clean_up()`` (once registered, each time) when this rank ends
+    the job with MPI Abort: MPI then kills every rank at once, so a rank
+    holding a half-written file's name must remove it first (the output
+    writer's hidden temporary files, :mod:`psph.solver.io.atomic`)."""
+    if clean_up not in _BEFORE_ABORT:
+        _BEFORE_ABORT.append(clean_up)
+
+
+def run_before_abort() -> None:
+    """The :func:`call_before_abort` clean-ups; their errors are ignored
+    (the job is ending: a clean-up must not stop the abort)."""
+    for clean_up in list(_BEFORE_ABORT):
+        try:
+            clean_up()
+        except Exception:  # noqa: BLE001, S110
+            pass
 
 
 class MPICommunicator(_Timed):
@@ -482,7 +504,9 @@ class MPICommunicator(_Timed):
         return recv, np.asarray(counts, dtype=np.int64)
 
     def abort(self, message: str = "", code: int = 1) -> None:
-        """Print ``message`` to stderr and end every rank of the job (MPI Abort)."""
+        """Print ``message`` to stderr and end every rank of the job (MPI Abort),
+        after the :func:`call_before_abort` clean-ups."""
+        run_before_abort()
         if message:
             sys.stderr.write(message.rstrip("\n") + "\n")
         sys.stderr.flush()

@@ -100,6 +100,88 @@ def end_job_on_exit(comm: Communicator | None = None) -> Iterator[None]:
         raise
 
 
+def _ranks_text(ranks: list[int], size: int) -> str:
+    if len(ranks) == size:
+        return f"all {size} ranks"
+    return (f"rank {ranks[0]}" if len(ranks) == 1
+            else "ranks " + ", ".join(map(str, ranks))) + f" of {size}"
+
+
+def start_failure_message(reports: list[tuple[str, str, bool, str] | None], size: int,
+                          prog: str = "psph") -> str:
+    """The one message of a start-up block that failed on some ranks.
+
+    ``reports[r]`` is rank r's ``(type name, message, usage, traceback)`` or
+    None. Bad option values (``usage``) read as argparse's errors do,
+    ``PROG: error: MESSAGE``. Anything else: the first failing rank's
+    traceback (once, however many ranks raised it), then the error and the
+    ranks it happened on (each rank's own message where they differ)."""
+    failed = [(r, rep) for r, rep in enumerate(reports) if rep is not None]
+    said: dict[tuple[str, str], list[int]] = {}
+    for r, (name, message, _, _) in failed:
+        said.setdefault((name, message), []).append(r)
+    ranks = [r for r, _ in failed]
+    where = "" if len(ranks) == size else f" (on {_ranks_text(ranks, size)})"
+    if all(rep[2] for _, rep in failed) and len(said) == 1:
+        (_, message), = said
+        return f"{prog}: error: {message}{where}"
+    first_rank, first = failed[0]
+    text = (f"rank {first_rank}'s traceback:\n" if size > 1 else "") + first[3].rstrip()
+    if len(said) == 1:
+        (name, message), = said
+        return (f"{text}\npsph: the run could not start on {_ranks_text(ranks, size)}: "
+                f"{name}: {message}; the whole job ends")
+    lines = [f"  rank {r}: {rep[0]}: {rep[1]}" for r, rep in failed[:4]]
+    if len(failed) > 4:
+        lines.append(f"  ... and {len(failed) - 4} more ranks")
+    return (f"{text}\npsph: the run could not start on {_ranks_text(ranks, size)}; "
+            "the whole job ends:\n" + "\n".join(lines))
+
+
+@contextmanager
+def agree_on_start_errors(comm: Communicator | None = None,
+                          usage_errors: tuple[type[BaseException], ...] = (),
+                          prog: str | None = None) -> Iterator[None]:
+    """A block of a run's start that every rank runs and that holds no
+    collective call: an exception in it on any rank ends every rank, with
+    one message, printed by rank 0, and a non-zero status.
+
+    Every rank checks its command line, creates its particles or reads a
+    restart file alike, so they usually all fail alike: each printed the
+    same traceback, once per rank. Here the ranks first compare their
+    outcomes (one ``allgather``), and rank 0 says what failed and where
+    (:func:`start_failure_message`); every rank then leaves with
+    :class:`CollectiveExit` (status 1, or 2 for ``usage_errors``: bad option
+    values, said as argparse says them, ``PROG: error: MESSAGE``, with no
+    traceback, serially too). Serially any other error propagates unchanged.
+    """
+    comm = get_communicator() if comm is None else comm
+    prog = prog or (sys.argv[0].rsplit("/", 1)[-1] if sys.argv and sys.argv[0] else "psph")
+    error: Exception | None = None
+    try:
+        yield
+    except Exception as exc:  # noqa: BLE001 - agreed on below
+        error = exc
+    usage = error is not None and isinstance(error, usage_errors)
+    if not comm.is_parallel:
+        if error is None:
+            return
+        if usage:
+            print(f"{prog}: error: {error}", file=sys.stderr, flush=True)
+            raise CollectiveExit(2) from None
+        raise error
+    report = None if error is None else (
+        type(error).__name__, str(error), usage,
+        "".join(traceback.format_exception(type(error), error, error.__traceback__)))
+    reports = comm.allgather(report)
+    failed = [rep for rep in reports if rep is not None]
+    if not failed:
+        return
+    if comm.rank == 0:
+        print(start_failure_message(reports, comm.size, prog), file=sys.stderr, flush=True)
+    raise CollectiveExit(2 if all(rep[2] for rep in failed) else 1) from None
+
+
 def install_abort_on_exception(comm: Communicator | None = None) -> None:
     """Make an uncaught exception on any rank abort the whole job.
 

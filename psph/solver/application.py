@@ -951,7 +951,7 @@ class Application:
                  "by another job is not relieved)")
         add("--probe-interval", type=float, default=None,
             help="simulated time between samples of the probes and gauges")
-        add("--halo-skin", type=float, default=0.3,
+        add("--halo-skin", type=non_negative_float, default=0.3,
             help="MPI halo and periodic ghost skin as a fraction of the interaction "
                  "radius: halos and ghosts are rebuilt only after particles moved half "
                  "of it (0: every stage)")
@@ -982,7 +982,8 @@ class Application:
         given none (PySPH's; by default ``sys.argv[1:]``)."""
         self._set_args = list(args)
 
-    def _parse(self, argv: Sequence[str] | None, post_process: bool = True) -> None:
+    def _parse(self, argv: Sequence[str] | None, post_process: bool = True,
+               agreed: bool = False) -> None:
         if argv is None:
             argv = getattr(self, "_set_args", None)
         self.args = list(sys.argv[1:] if argv is None else argv)
@@ -1002,11 +1003,22 @@ class Application:
             if self.comm.size > 1:
                 self.comm.barrier()
             raise CollectiveExit(0)
-        if self.scheme is not None:
-            self.scheme.consume_user_options(o)
-        self.consume_user_options()
-        if self.scheme is not None:
-            self.configure_scheme()
+        # A bad option value (a ValueError of consume_user_options) is said
+        # as argparse says a bad option, once, with status 2 on every rank;
+        # any other start-up error once too (``agreed``: the run's set-up,
+        # where every rank parses; not a post-processing's own parse).
+        from ..parallel.guard import agree_on_start_errors
+        ranks = self.comm if agreed else SerialCommunicator()
+        with agree_on_start_errors(ranks, usage_errors=(ValueError,),
+                                   prog=self.arg_parse.prog):
+            if self.scheme is not None:
+                self.scheme.consume_user_options(o)
+            self.consume_user_options()
+        with agree_on_start_errors(ranks, prog=self.arg_parse.prog):
+            if self.scheme is not None:
+                self.configure_scheme()
+            if agreed:
+                self._check_named_products()
 
     # -- logging ---------------------------------------------------------------------------
     def _setup_logging(self) -> None:
@@ -1111,11 +1123,19 @@ class Application:
 
         PySPH's order: the solver, the equations, then the particles."""
         self._setup_parallel()
-        self._parse(argv)
-        self._check_named_products()
+        self._parse(argv, agreed=True)  # (and the named products are checked)
         if self.comm.size > 1 and self.options.collective_timeout is not None:
             self.comm.start_watchdog(self.options.collective_timeout)
         self._lock_output_directory()
+        if self.comm.size > 1:
+            # A rank that ends the job (Ctrl-C, an error) removes the hidden
+            # temporary files of the job's ranks on its machine: MPI Abort
+            # kills the rank writing one before it can (io.atomic).
+            import socket
+            here = socket.gethostname()
+            ranks = self.comm.allgather((here, os.getpid()))
+            io.atomic.set_job_writers(self.output_dir,
+                                      {pid for host, pid in ranks if host == here})
         self._setup_logging()
         if self.comm.rank > 0:
             # every rank generates the same code: one copy of its warnings is enough
@@ -1129,51 +1149,65 @@ class Application:
                         self.output_dir, ", ".join(self._stale_temporaries))
         o = self.options
         rank, size = self.comm.rank, self.comm.size
-        buffer_bytes = self._io_buffer_bytes()
-        # PySPH's order: the solver, the equations, then the particles.
-        self.solver = solver = self.create_solver()
-        if solver is None:
-            raise RuntimeError(f"{type(self).__name__}.create_solver() returned None")
-        self.equations = list(self.create_equations())
-        # Under MPI, each rank keeps only its share: the particles it created
-        # as its share, or read from its rows of the restart file; the
-        # parallel manager then moves them to their owners.
-        per_rank = self._creates_shares()
-        if _is_overridden(self, Application, "create_inlet_outlet"):
-            raise NotImplementedError(
-                f"{type(self).__name__}.create_inlet_outlet: psph has no inlets or "
-                "outlets (see the README's list of PySPH modules psph does not have)")
-        restart_data = None
+        # The set-up's parts that hold no collective call are agreed on
+        # (agree_on_start_errors): an error in one, on any rank, ends every
+        # rank with one message (a missing restart file said once, not once
+        # per rank). Between them: the collectives that number the shares
+        # and probe the restart file.
+        from ..parallel.guard import agree_on_start_errors
+        with agree_on_start_errors(self.comm):
+            buffer_bytes = self._io_buffer_bytes()
+            # PySPH's order: the solver, the equations, then the particles.
+            self.solver = solver = self.create_solver()
+            if solver is None:
+                raise RuntimeError(f"{type(self).__name__}.create_solver() returned None")
+            self.equations = list(self.create_equations())
+            # Under MPI, each rank keeps only its share: the particles it created
+            # as its share, or read from its rows of the restart file; the
+            # parallel manager then moves them to their owners.
+            per_rank = self._creates_shares()
+            if _is_overridden(self, Application, "create_inlet_outlet"):
+                raise NotImplementedError(
+                    f"{type(self).__name__}.create_inlet_outlet: psph has no inlets or "
+                    "outlets (see the README's list of PySPH modules psph does not have)")
+            restart_data = None
+            if o.restart:
+                # No scene is created: each rank reads its rows of the file. A
+                # scene made by shares gives its arrays' layout (an empty share)
+                # to check the file against; one made whole is not made at all.
+                if per_rank:
+                    self.particles = list(self.create_particles_share(Share.nothing()))
+            elif per_rank:
+                self.particles = list(self.create_particles_share(Share(rank, size)))
+            else:
+                self.particles = list(self.create_particles())
         if o.restart:
-            # No scene is created: each rank reads its rows of the file. A
-            # scene made by shares gives its arrays' layout (an empty share)
-            # to check the file against; one made whole is not made at all.
-            if per_rank:
-                self.particles = list(self.create_particles_share(Share.nothing()))
-            self._probe_restart_file(o.restart)
-            restart_data = io.load_share(o.restart, rank, size, buffer_bytes=buffer_bytes)
-            self.particles = self._particles_from_restart(restart_data["arrays"],
-                                                          restart_data.get("parameters"))
-            per_rank = True
+            self._probe_restart_file(o.restart)  # collective
         elif per_rank:
-            self.particles = list(self.create_particles_share(Share(rank, size)))
-            self._number_shares()
-        else:
-            self.particles = list(self.create_particles())
-        if self.scheme is not None:
-            self.scheme.check_particles(self.particles)
-        self._apply_options(solver)
-        solver.set_io_buffer(buffer_bytes)
-        self.configure_solver()
-        if restart_data is not None:
-            self._check_restart_scene(restart_data)
-        domain = periodic_domain = self.domain if self.domain is not None \
-            else self.create_domain()
-        self.domain = domain
-        self.nnps = self.create_nnps()
-        if self.nnps is not None:
-            logger.info("psph: create_nnps returned %s; psph uses its own neighbour "
-                        "search", type(self.nnps).__name__)
+            self._number_shares()  # collective
+        with agree_on_start_errors(self.comm):
+            if o.restart:
+                restart_data = io.load_share(o.restart, rank, size, buffer_bytes=buffer_bytes)
+                self.particles = self._particles_from_restart(
+                    restart_data["arrays"], restart_data.get("parameters"))
+                per_rank = True
+            if self.scheme is not None:
+                self.scheme.check_particles(self.particles)
+            self._apply_options(solver)
+            solver.set_io_buffer(buffer_bytes)
+            self.configure_solver()
+            if restart_data is not None:
+                self._check_restart_scene(restart_data)
+            domain = periodic_domain = self.domain if self.domain is not None \
+                else self.create_domain()
+            self.domain = domain
+            self.nnps = self.create_nnps()
+            if self.nnps is not None:
+                logger.info("psph: create_nnps returned %s; psph uses its own neighbour "
+                            "search", type(self.nnps).__name__)
+            # (this rank's particles, before they move: the errors of
+            # Solver.check_inputs said once, not once per rank)
+            solver.check_inputs(self.particles, warn=False)
         if self.comm.size > 1:
             from ..parallel.manager import ParallelManager
             if rank != 0 and not per_rank:

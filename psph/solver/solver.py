@@ -596,13 +596,15 @@ class Solver:
             raise ValueError(f"Solver(dim={self.dim}): the kernel {kernel!r} is made for "
                              f"{kdim} dimensions; make it with dim={self.dim}")
 
-    def check_inputs(self) -> None:
+    def check_inputs(self, particles: Sequence[ParticleArray] | None = None,
+                     warn: bool = True) -> None:
         """Check the particles before the run: a negative or non-finite mass
         or a non-positive or non-finite smoothing length is an error (naming
         the array, the particle's gid and the value); a zero mass, and z
         coordinates that are not zero in a 1D or 2D run (where z is ignored),
-        are warnings."""
-        for pa in self.particles:
+        are warnings (``warn``). ``particles``: these instead of the
+        solver's (the application checks each rank's before they move)."""
+        for pa in self.particles if particles is None else particles:
             n = pa.num_real_particles
             if n == 0:
                 continue
@@ -617,7 +619,7 @@ class Solver:
                                      f"m = {float(m[i])!r}; a mass must be positive and finite "
                                      f"({int(bad.sum())} particles are wrong)")
                 zero = m == 0
-                if zero.any():
+                if warn and zero.any():
                     i = int(np.flatnonzero(zero)[0])
                     logger.warning("psph: array %r: %d particles have zero mass (first "
                                    "%s); they carry no density or momentum",
@@ -630,7 +632,7 @@ class Solver:
                     raise ValueError(f"array {pa.name!r}: particle {name(i)} has smoothing "
                                      f"length h = {float(h[i])!r}; it must be positive and finite "
                                      f"({int(bad.sum())} particles are wrong)")
-            if self.dim < 3 and "z" in props:
+            if warn and self.dim < 3 and "z" in props:
                 z = props["z"][:n]
                 off = z != 0
                 if off.any():

@@ -22,6 +22,15 @@ rank, which the output path must never do.
 The temporary name ``.<name>.tmp-<pid>`` records the writer's process id,
 so that a later run can remove the ones whose writer is gone
 (:func:`remove_stale_temporaries`).
+
+A temporary file's name is *held* (:func:`hold`, :func:`release`) by every
+process that writes it, the collective writer's ranks included, while it
+is being written: an interrupted rank that ends an MPI job with MPI Abort
+removes the files it holds first (:func:`discard_held`, run by
+:meth:`MPICommunicator.abort <psph.parallel.communicator.MPICommunicator.abort>`).
+MPI kills the other ranks at once, so the one that created the file (rank
+0, waiting for the others' parts) could not: after Ctrl-C under MPI the
+hidden file stayed until the next run in that directory.
 """
 
 from __future__ import annotations
@@ -31,9 +40,64 @@ import os
 import re
 from typing import Callable
 
+from ...parallel.communicator import call_before_abort
 from .layout import OutputWriteError
 
 _TEMPORARY = re.compile(r"^\..+\.tmp-(\d+)$")
+
+#: the temporary files this process is writing (or helps write)
+_HELD: set[str] = set()
+
+
+def hold(tmp: str) -> None:
+    """``tmp`` is being written: :func:`discard_held` removes it."""
+    _HELD.add(tmp)
+
+
+def release(tmp: str) -> None:
+    """``tmp`` is renamed or removed: no longer this process's to remove."""
+    _HELD.discard(tmp)
+
+
+#: (directory, process ids): the output directory of this process's MPI job
+#: and its ranks on this machine, whose temporary files an abort removes
+_JOB: tuple[str, frozenset[int]] | None = None
+
+
+def set_job_writers(directory: str, pids: set[int] | frozenset[int]) -> None:
+    """The run's output directory and the process ids of its ranks on this
+    machine: a rank that ends the job with MPI Abort also removes their
+    temporary files there (rank 0's XDMF file, which it writes alone, is
+    cut off by the kill as well)."""
+    global _JOB
+    _JOB = (os.path.abspath(directory), frozenset(pids))
+
+
+def discard_held() -> list[str]:
+    """Remove every temporary file this process holds, and those of its
+    job's ranks in the job's output directory (an MPI job ends); returns
+    their names."""
+    removed = []
+    for tmp in sorted(_HELD):
+        if os.path.exists(tmp):
+            discard(tmp)
+            removed.append(tmp)
+    _HELD.clear()
+    if _JOB is not None:
+        directory, pids = _JOB
+        try:
+            names = sorted(os.listdir(directory))
+        except OSError:
+            names = []
+        for name in names:
+            m = _TEMPORARY.match(name)
+            if m is not None and int(m.group(1)) in pids:
+                discard(os.path.join(directory, name))
+                removed.append(os.path.join(directory, name))
+    return removed
+
+
+call_before_abort(discard_held)
 
 
 def _temporary_name(path: str) -> str:
@@ -142,6 +206,7 @@ def _atomic_write(path: str, write: Callable[[str], None], what: str,
     """Reserve ``size`` bytes, call ``write(tmp)``, then rename ``tmp`` to
     ``path``; on error remove ``tmp``."""
     tmp = begin(path, what)
+    hold(tmp)
     try:
         reserve_space(tmp, size)
         write(tmp)
@@ -152,3 +217,5 @@ def _atomic_write(path: str, write: Callable[[str], None], what: str,
             raise OutputWriteError(f"could not write {what} {path!r}: "
                                    f"{type(exc).__name__}: {exc}") from exc
         raise
+    finally:
+        release(tmp)

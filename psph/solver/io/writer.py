@@ -310,42 +310,56 @@ def _write_in_turn(path: str, comm: Any, nbytes: int, first: Callable[[str], Non
     failure: str | None = None
     cause: BaseException | None = None
     tmp = ""
-    if rank == 0:
-        tmp = atomic.begin(path, "psph output file")
-        try:
-            atomic.reserve_space(tmp, nbytes)
-            first(tmp)
-        except Exception as exc:
-            failure, cause = f"rank 0: {_describe(exc)}", exc
-        except BaseException:
-            atomic.discard(tmp)
-            raise
-    else:
-        failure, tmp = comm.recv(rank - 1, _TOKEN_TAG)
-        if failure is None:
-            try:
-                append(tmp)
-            except Exception as exc:
-                failure, cause = f"rank {rank}: {_describe(exc)}", exc
-            finally:
-                if handoff is not None and failure is not None:
-                    handoff.drain()
-    if size > 1:
-        # The token goes 0 -> 1 -> ... -> size-1 -> 0.
-        comm.send((failure, tmp), (rank + 1) % size, _TOKEN_TAG)
-        if handoff is not None and failure is None and rank < size - 1:
-            handoff.send()
+    try:
         if rank == 0:
-            failure, _ = comm.recv(size - 1, _TOKEN_TAG)
-    if rank == 0:
-        if failure is None:
+            tmp = atomic.begin(path, "psph output file")
+            atomic.hold(tmp)
             try:
-                atomic.commit(tmp, path)
+                atomic.reserve_space(tmp, nbytes)
+                first(tmp)
             except Exception as exc:
                 failure, cause = f"rank 0: {_describe(exc)}", exc
-        if failure is not None:
+        else:
+            failure, tmp = comm.recv(rank - 1, _TOKEN_TAG)
+            # (held here too: this rank, interrupted, ends the job with MPI
+            # Abort, which kills rank 0 before it can remove the file)
+            atomic.hold(tmp)
+            if failure is None:
+                try:
+                    append(tmp)
+                except Exception as exc:
+                    failure, cause = f"rank {rank}: {_describe(exc)}", exc
+                finally:
+                    if handoff is not None and failure is not None:
+                        handoff.drain()
+        if size > 1:
+            # The token goes 0 -> 1 -> ... -> size-1 -> 0.
+            comm.send((failure, tmp), (rank + 1) % size, _TOKEN_TAG)
+            if handoff is not None and failure is None and rank < size - 1:
+                handoff.send()
+            if rank == 0:
+                failure, _ = comm.recv(size - 1, _TOKEN_TAG)
+        if rank == 0:
+            if failure is None:
+                try:
+                    atomic.commit(tmp, path)
+                except Exception as exc:
+                    failure, cause = f"rank 0: {_describe(exc)}", exc
+            if failure is not None:
+                atomic.discard(tmp)
+    except BaseException:
+        # Ctrl-C or SIGTERM (an exception here) while the file is being
+        # written: the file is incomplete; rank 0 created it, and removes it
+        # (waiting for the others' parts, too).
+        if rank == 0 and tmp:
             atomic.discard(tmp)
+        raise
+    finally:
+        if rank == 0 and tmp:
+            atomic.release(tmp)
     failure = comm.bcast(failure, 0) if size > 1 else failure
+    if rank > 0:
+        atomic.release(tmp)  # (renamed or removed by rank 0 by now)
     if failure is not None:
         if size == 1:
             failure = failure.split(": ", 1)[1]
