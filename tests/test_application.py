@@ -1287,3 +1287,40 @@ def test_ctrl_c_outside_the_time_loop_says_where_it_was(where, said, caplog, mon
         _report_interrupt(exc.value)
     # (pytest 9 listens at the "psph" logger itself too, pytest 8 at the root only)
     assert set(caplog.messages) == {f"psph: interrupted (Ctrl-C) {said}"}
+
+
+_HANG_AFTER_SIGTERM_SCRIPT = _SCRIPT_HEAD + """
+import atexit
+application.SIGTERM_GRACE = 1.0
+# an exit handler that never returns (as an MPI_Finalize waiting for a rank)
+atexit.register(time.sleep, 600)
+
+class Kill(Tool):
+    def pre_step(self, solver):
+        if solver.count == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+""" + _SCRIPT_TAIL
+
+
+def test_a_hang_after_a_sigterm_stopped_run_is_bounded(tmp_path):
+    """The SIGTERM watcher stood down when the time loop ended: a process
+    that then hung on its way out (in MPI Abort, an exit handler) was kept
+    for good. It now has SIGTERM_GRACE seconds to be gone, then it is ended
+    from outside with a message."""
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "hang.py"
+    script.write_text(_HANG_AFTER_SIGTERM_SCRIPT.format(tests=os.path.dirname(__file__)))
+    t0 = time.monotonic()
+    run = subprocess.run([sys.executable, str(script), *BASE[:-4], "--max-steps", "8",
+                          "--pfreq", "100", "-d", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=120)
+    said = run.stdout + run.stderr
+    assert time.monotonic() - t0 < 60, said
+    assert run.returncode in (-15, 143), said
+    assert "psph: terminated (SIGTERM) at iteration 2" in said, said
+    assert "got SIGTERM and its run stopped, but the process has not ended within 1 s" \
+        in said, said
+    assert "not reached" not in said

@@ -304,3 +304,52 @@ def test_a_start_up_error_on_one_rank_names_it_and_ends_every_rank(tmp_path, ran
     assert out.stderr.rstrip().splitlines()[-1] == (
         f"psph: the run could not start on rank 1 of {ranks}: RuntimeError: injected fault "
         "in create_particles on rank 1; the whole job ends"), text
+
+
+#: rank 0 gets SIGTERM in the time loop and its MPI Abort never returns
+ABORT_HANGS = """
+    import os, signal, sys, time
+    sys.path.insert(0, {tests!r})
+    from periodic_app import PeriodicShear
+    from psph.parallel import communicator, get_communicator
+    from psph.solver.tools import Tool
+
+    communicator.ABORT_GRACE = 1.0
+    comm = get_communicator()
+
+    class Hanging:
+        def __init__(self, inner):
+            self.inner = inner
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+        def Abort(self, code=1):
+            time.sleep(600)
+
+    class Kill(Tool):
+        def pre_step(self, solver):
+            if solver.count == 2 and comm.rank == 0:
+                comm.mpi_comm = Hanging(comm.mpi_comm)
+                os.kill(os.getpid(), signal.SIGTERM)
+
+    class App(PeriodicShear):
+        def create_tools(self):
+            return [Kill()]
+
+    App(fname="periodic").run(["--nx", "8", "--no-plot", "-q", "--no-progress",
+                               "--max-steps", "20", "--pfreq", "100"])
+    print("not reached", flush=True)
+"""
+
+
+def test_an_mpi_abort_that_does_not_return_is_bounded(tmp_path):
+    """SIGTERM on one rank ends the job through MPI Abort; an Abort that did
+    not return kept that rank, and the others waiting for it, for good. Past
+    ABORT_GRACE the rank is ended from outside, and mpiexec ends the rest."""
+    import time
+    t0 = time.monotonic()
+    out, text = run_on_two_ranks(tmp_path, "abort.py", ABORT_HANGS.format(
+        tests=os.path.join(ROOT, "tests")), timeout=120)
+    assert time.monotonic() - t0 < 60, text
+    assert out.returncode != 0 and "not reached" not in text, text
+    assert "psph: rank 0 of 2 was terminated (SIGTERM); the whole job ends" in text, text
+    assert "psph: rank 0 of 2: MPI Abort has not ended the job within 1 s" in text, text

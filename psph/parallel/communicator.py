@@ -197,6 +197,9 @@ class SerialCommunicator(_Timed):
         return time.perf_counter()
 
 
+#: seconds MPI Abort has to end the job before the rank is ended from outside
+ABORT_GRACE = 10.0
+
 _BEFORE_ABORT: list[Callable[[], object]] = []
 
 
@@ -511,6 +514,14 @@ class MPICommunicator(_Timed):
             sys.stderr.write(message.rstrip("\n") + "\n")
         sys.stderr.flush()
         sys.stdout.flush()
+        # MPI Abort that does not return (seen after a SIGTERM) would keep
+        # the rank, and the job, for good: past ABORT_GRACE a watcher
+        # process ends the rank, and mpiexec then the others.
+        from ..base.process_deadline import end_process_unless_gone
+        end_process_unless_gone(
+            ABORT_GRACE, f"psph: rank {self.rank} of {self.size}: MPI Abort has not ended "
+            f"the job within {ABORT_GRACE:g} s; the rank is ended from outside (and "
+            "mpiexec then ends the other ranks)")
         # MPI_Abort makes the launcher kill every rank at once; give it a moment
         # to forward what this rank just printed, or the message can be lost.
         time.sleep(0.25)

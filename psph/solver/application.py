@@ -270,11 +270,30 @@ def _end_job_on_exit(method: F) -> F:
                 return method(*args, **kwargs)
         except KeyboardInterrupt as exc:
             _report_interrupt(exc)
+            if isinstance(exc, Terminated):
+                _end_soon_after_sigterm()
             if isinstance(exc, Terminated) and not get_communicator().is_parallel:
                 # (under MPI the rank's hook ends the job with its own line)
                 raise SystemExit(128 + signal.SIGTERM) from None
             raise
     return wrapper  # type: ignore[return-value]
+
+
+def _end_soon_after_sigterm(grace: float | None = None) -> None:
+    """The run stopped on SIGTERM and the process is on its way out (serial:
+    ``SystemExit(143)``; under MPI: the job's abort). The time loop's
+    watcher (:func:`_backstop_after_sigterm`) stood down when the loop
+    ended; a hang after it (MPI Abort that does not return, an exit handler,
+    a write to a file system that does not answer) kept the process that
+    SIGTERM was meant to end. It now has ``grace`` seconds
+    (:data:`SIGTERM_GRACE`) to be gone, or it is ended from outside with a
+    message (:func:`psph.base.process_deadline.end_process_unless_gone`)."""
+    from ..base.process_deadline import end_process_unless_gone
+    grace = SIGTERM_GRACE if grace is None else grace
+    end_process_unless_gone(
+        grace, f"psph: process {os.getpid()} got SIGTERM and its run stopped, but the "
+        f"process has not ended within {grace:g} s (blocked on its way out: in MPI Abort, "
+        "an exit handler or a final write); it is ended now")
 
 
 class Terminated(KeyboardInterrupt):
