@@ -412,13 +412,72 @@ ONE_RANK_CALLS = """
 def test_a_rank_that_does_not_interpolate_ends_the_job_not_a_hang(tmp_path):
     """Interpolation over a run's arrays is collective: when one rank never
     calls it, the others do not wait forever (the collective watchdog sees
-    the rank that ended and ends the job, naming it)."""
+    the rank that ended and ends the job, naming it, the call and what to
+    do)."""
     from test_parallel_guard import run_on_two_ranks
 
     out, text = run_on_two_ranks(tmp_path, "one_rank.py", ONE_RANK_CALLS, timeout=120)
     assert out.returncode != 0, text
     assert "but rank 1 has exited" in out.stderr, text
+    assert "(in Interpolator.interpolate)" in out.stderr, text
+    assert "Make the call on every rank" in out.stderr, text
     assert "not reached" not in out.stdout, text
+
+
+#: rank 0 interpolates in the run's loop, rank 1 goes on to the loop's next
+#: collective (PySPH's ``if rank == 0: interp.interpolate(...)``)
+ONE_RANK_CALLS_IN_THE_RUN = """
+    import sys, time
+    import numpy as np
+    from psph.base.utils import get_particle_array
+    from psph.parallel.communicator import get_communicator
+    from psph.parallel.manager import ParallelManager
+    from psph.tools.interpolator import Interpolator
+
+    comm = get_communicator()
+    x = np.linspace(0.0, 1.0, 40) if comm.rank == 0 else np.zeros(0)
+    fluid = get_particle_array(name="fluid", x=x, h=0.05, m=0.025, rho=1.0, p=x)
+    pm = ParallelManager([fluid], dim=1, comm=comm)
+    pm.distribute()
+    interp = Interpolator([fluid], x=np.linspace(0.1, 0.9, 5))
+    t0 = time.monotonic()
+    for step in range(3):
+        if comm.rank == 0 and step == 1:
+            interp.interpolate("p")
+        comm.allreduce(float(step), "max")  # (the step's time step, say)
+    print("not reached", flush=True)
+"""
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_a_rank_that_skips_an_interpolate_in_the_run_is_named_early(tmp_path, ranks):
+    """A rank that skips a collective interpolate and goes on to the run's
+    next collective: the job ended only through the watchdog's timeout
+    (30 minutes by default). The rank waiting in the interpolate now asks
+    the others where they are after a second, and the job ends with a
+    message naming the call, where the other ranks wait and what to do."""
+    import subprocess
+    import sys
+    import textwrap
+    import time
+
+    from test_parallel_guard import clean_env
+
+    from psph.parallel.launcher import mpiexec_command
+    script = tmp_path / "skip.py"
+    script.write_text(textwrap.dedent(ONE_RANK_CALLS_IN_THE_RUN))
+    t0 = time.monotonic()
+    out = subprocess.run([*mpiexec_command(ranks), sys.executable, str(script)],
+                         env=clean_env(), capture_output=True, text=True, timeout=120,
+                         cwd=tmp_path)
+    text = out.stdout + out.stderr
+    assert time.monotonic() - t0 < 60, text
+    assert out.returncode != 0 and "not reached" not in text, text
+    assert f"psph: rank 0 of {ranks} waits in Interpolator.interpolate (called at skip.py:" \
+        in text, text
+    assert "but rank 1 waits in another collective call (allreduce at skip.py:" in text, text
+    assert "Make the call on every rank and use its values on the rank" in text, text
+    assert "collective watchdog: rank" not in text  # (not the timeout's message)
 
 
 @pytest.mark.mpi

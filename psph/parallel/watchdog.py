@@ -18,6 +18,20 @@ a second (it never busy-waits), then does two things:
       _step_size, but rank 1 has exited (after collective #11) ...
 
   A normal end, where every rank has passed every collective, is untouched.
+- **labelled collectives**: a block of collectives that every rank must
+  call together, as user code is easily written to call on one rank only
+  (``Interpolator.interpolate``, a PySPH script's ``if rank == 0:``), is
+  :meth:`Watchdog.labelled`. A rank that has waited in one for
+  :data:`LABELLED_CHECK` seconds asks the others where they are; another
+  rank waiting in a collective *outside* the block means it skipped the
+  call, and the job ends at once with the label's advice::
+
+      psph: rank 0 of 2 waits in Interpolator.interpolate (called at
+      post.py:12 in post_step), but rank 1 waits in another collective call
+      (allreduce at solver.py:310 in _step_size): ...
+
+  A rank that exits while another waits in the block says so with the
+  same advice (exit notices, above).
 - **timeout**: a rank that has waited more than :attr:`Watchdog.timeout`
   seconds in one collective asks every rank where it is, and aborts the job
   naming the ranks that did not arrive and the line each is running::
@@ -53,6 +67,10 @@ POLL_INTERVAL = 0.25
 #: seconds a rank that timed out waits for the others to say where they are
 ANSWER_WAIT = 5.0
 
+#: seconds a rank waits in a labelled collective (:meth:`Watchdog.labelled`)
+#: before it asks the others where they are, and between two such asks
+LABELLED_CHECK, LABELLED_RECHECK = 1.0, 5.0
+
 _TAG_QUERY, _TAG_REPLY, _TAG_EXIT = 7301, 7302, 7303
 
 #: frames of these files are left out of the "where" of a rank
@@ -84,12 +102,18 @@ def timeout_from_environment() -> float:
     return seconds_from_environment("PSPH_COLLECTIVE_TIMEOUT", DEFAULT_TIMEOUT, "the watchdog")
 
 
-def describe_stack(frame: Any, depth: int = 3) -> str:
-    """Where a thread is: its innermost ``depth`` frames outside psph's MPI layer."""
+#: psph's own files (for where a user's code called a labelled collective)
+_PSPH_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+
+
+def describe_stack(frame: Any, depth: int = 3, users_only: bool = False) -> str:
+    """Where a thread is: its innermost ``depth`` frames outside psph's MPI
+    layer (``users_only``: outside psph, the user's own code that called it)."""
     if frame is None:
         return "an unknown place"
     stack = [f for f in traceback.extract_stack(frame)
-             if not f.filename.endswith(_INTERNAL) and "threading.py" not in f.filename]
+             if not f.filename.endswith(_INTERNAL) and "threading.py" not in f.filename
+             and not (users_only and os.path.abspath(f.filename).startswith(_PSPH_DIR))]
     if not stack:
         return "an unknown place"
     cwd = os.getcwd() + os.sep
@@ -122,6 +146,12 @@ class Watchdog:
         #: rank -> (last collective it passed, how it left)
         self.departed: dict[int, tuple[int, str]] = {}
         self.exit_note = ""
+        #: the label and advice of the current :meth:`labelled` block, and
+        #: the label of the collective this rank waits in
+        self.label: str | None = None
+        self.advice = ""
+        self.op_label: str | None = None
+        self._asked = 0.0
         self._main = threading.main_thread().ident
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -137,12 +167,27 @@ class Watchdog:
         self.seq += 1
         self.op = sys._getframe(2).f_code.co_name
         self.entered = time.monotonic()
+        self.op_label = self.label
+        self._asked = 0.0
         self.active = True
         if self.departed:
             self._check_departed()
 
     def leave(self) -> None:
         self.active = False
+
+    @contextmanager
+    def labelled(self, label: str, advice: str) -> Iterator[None]:
+        """A block of collectives that every rank calls together (see the
+        module docstring): a rank found waiting elsewhere while this one
+        waits in the block ends the job, with ``advice`` on what to do."""
+        outer = (self.label, self.advice)
+        if self.label is None:  # (the outermost block names the call)
+            self.label, self.advice = label, advice
+        try:
+            yield
+        finally:
+            self.label, self.advice = outer
 
     @contextmanager
     def no_timeout(self) -> Iterator[None]:
@@ -173,6 +218,12 @@ class Watchdog:
                 if self.active and self.timeout and not self._relaxed and \
                         time.monotonic() - self.entered > self.timeout:
                     self._timed_out()
+                elif self.active and self.op_label is not None:
+                    now = time.monotonic()
+                    if now - self.entered > LABELLED_CHECK and \
+                            now - self._asked > LABELLED_RECHECK:
+                        self._asked = now
+                        self._check_labelled()
             except Exception as exc:  # never let the watchdog itself hang or crash a run
                 if self._stop.is_set():
                     return
@@ -180,36 +231,21 @@ class Watchdog:
                                  f"{type(exc).__name__}: {exc}\n")
                 return
 
-    def _where(self) -> str:
+    def _where(self, users_only: bool = False) -> str:
         main = self._main
-        return describe_stack(None if main is None else sys._current_frames().get(main))
+        return describe_stack(None if main is None else sys._current_frames().get(main),
+                              users_only=users_only)
 
     def _status(self) -> dict[str, Any]:
         return {"seq": self.seq, "active": self.active, "op": self.op,
                 "waited": time.monotonic() - self.entered if self.active else 0.0,
-                "where": self._where()}
+                "where": self._where(), "label": self.op_label if self.active else None}
 
-    def _abort(self, message: str, code: int = 1) -> None:
-        with self._lock:
-            if self._aborting:
-                return
-            self._aborting = True
-        self.comm.abort(message, code)
-
-    def _check_departed(self) -> None:
-        """Abort if this rank waits in a collective a departed rank never reached."""
-        if not self.active:
-            return
-        for rank, (last, how) in sorted(self.departed.items()):
-            if last < self.seq:
-                self._abort(
-                    f"psph: rank {self.rank} of {self.size} waits in {self.op} (collective "
-                    f"#{self.seq}) at {self._where()}, but rank {rank} has exited {how} "
-                    f"(after collective #{last}), so it will never arrive; ending the job.")
-
-    def _timed_out(self) -> None:
+    def _ask_others(self) -> dict[int, dict[str, Any]]:
+        """Every other rank's :meth:`_status`, as far as they answer within
+        :data:`ANSWER_WAIT` (the watchdog thread; exit notices and queries
+        that arrive meanwhile are handled)."""
         MPI = self.comm.MPI
-        seq, op, waited = self.seq, self.op, time.monotonic() - self.entered
         others = [r for r in range(self.size) if r != self.rank]
         for r in others:
             self._side.send(None, dest=r, tag=_TAG_QUERY)
@@ -228,6 +264,49 @@ class Watchdog:
                     self.departed[src] = (int(msg["seq"]), str(msg["how"]))
             else:
                 time.sleep(0.05)
+        return answers
+
+    def _check_labelled(self) -> None:
+        """This rank waits in a labelled collective: end the job if another
+        rank waits in a collective outside that block (it skipped the call)."""
+        seq, label, advice = self.seq, self.op_label, self.advice
+        answers = self._ask_others()
+        if not self.active or self.seq != seq:
+            return  # the collective completed meanwhile
+        elsewhere = [(r, a) for r, a in sorted(answers.items())
+                     if a["active"] and a.get("label") != label and a["waited"] > 0.5]
+        if not elsewhere:
+            return
+        said = "; ".join(f"rank {r} waits in another collective call ({a['op']} at "
+                         f"{a['where']})" for r, a in elsewhere)
+        self._abort(f"psph: rank {self.rank} of {self.size} waits in {label} (called at "
+                    f"{self._where(users_only=True)}), but {said}. {advice} Ending the job.")
+
+    def _abort(self, message: str, code: int = 1) -> None:
+        with self._lock:
+            if self._aborting:
+                return
+            self._aborting = True
+        self.comm.abort(message, code)
+
+    def _check_departed(self) -> None:
+        """Abort if this rank waits in a collective a departed rank never reached."""
+        if not self.active:
+            return
+        for rank, (last, how) in sorted(self.departed.items()):
+            if last < self.seq:
+                inside = f" (in {self.op_label})" if self.op_label else ""
+                advice = f" {self.advice}" if self.op_label else ""
+                self._abort(
+                    f"psph: rank {self.rank} of {self.size} waits in {self.op}{inside} "
+                    f"(collective #{self.seq}) at {self._where()}, but rank {rank} has exited "
+                    f"{how} (after collective #{last}), so it will never arrive.{advice} "
+                    "Ending the job.")
+
+    def _timed_out(self) -> None:
+        seq, op, waited = self.seq, self.op, time.monotonic() - self.entered
+        others = [r for r in range(self.size) if r != self.rank]
+        answers = self._ask_others()
         if not self.active or self.seq != seq:
             return  # the collective completed meanwhile
         late = []

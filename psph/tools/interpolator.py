@@ -51,15 +51,19 @@ another order). Ranks may pass different points (each rank its own): the
 points are gathered (not the particles), interpolated at together, and
 each rank gets its own points' values. Ranks that pass different
 properties or methods all get a ValueError naming the difference; a rank
-that does not call at
-all leaves the others waiting, until the collective watchdog
-(:mod:`psph.parallel.watchdog`) ends the job, naming where each rank is.
+that does not call at all (``if rank == 0: interp.interpolate(...)``, as
+PySPH's scripts do) is found by the collective watchdog
+(:mod:`psph.parallel.watchdog`, its labelled collectives): about a second
+after a rank starts waiting in the call while another waits in a collective
+elsewhere, or at once when another rank exits, the job ends with a message
+that names the call and what to do.
 ``collective=False`` keeps to this rank's arrays as they are (with a
 :class:`RankPartInterpolationWarning`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 import zlib
 from typing import Any, Sequence
@@ -73,6 +77,14 @@ from ..base.utils import get_particle_array
 from ..sph.basic_equations import SummationDensity
 from ..sph.equation import Equation, Group
 from .sph_evaluator import SPHEvaluator
+
+#: what the watchdog says when a rank skips a collective Interpolator call
+_SKIPPED_CALL_ADVICE = (
+    "{call} over a parallel run's arrays is collective: every rank of the run must "
+    "make the call together (under `if rank == 0:`, as in PySPH's scripts, the other "
+    "ranks go on without it and wait elsewhere). Make the call on every rank and use "
+    "its values on the rank that needs them, or pass collective=False for this rank's "
+    "particles only (docs/porting.md, \"The Interpolator under MPI\").")
 
 __all__ = ["Interpolator", "RankPartInterpolationWarning", "InterpolateFunction", "InterpolateSPH",
            "SPLASHInterpolateProperty", "SPLASHInterpolatePropertyNormalized",
@@ -363,7 +375,9 @@ class Interpolator:
         if not 0 <= comp <= 3:
             raise ValueError("Interpolator.interpolate: comp must be 0, 1, 2 or 3")
         if self._run is not None or self._read_only():
-            return self._interpolate_whole_run(prop, int(comp)).reshape(self.shape).squeeze()
+            with self._together("Interpolator.interpolate"):
+                whole = self._interpolate_whole_run(prop, int(comp))
+            return whole.reshape(self.shape).squeeze()
         if self.evaluator is None:  # (made while the arrays were read-only)
             self.update_particle_arrays(self.particle_arrays)
         self._warn_if_one_ranks_part()
@@ -436,11 +450,22 @@ class Interpolator:
         return any(not a.flags.writeable for pa in self.particle_arrays
                    for a in pa.properties.values())
 
+    def _together(self, call: str) -> Any:
+        """A block of this call's collectives over the run's ranks, which
+        every rank must make together: the collective watchdog ends the job
+        early, saying so, when a rank waits in one while another waits in a
+        collective elsewhere (it skipped the call: ``if rank == 0:``)."""
+        wd = getattr(self._run.comm, "watchdog", None) if self._run is not None else None
+        if wd is None:
+            return contextlib.nullcontext()
+        return wd.labelled(call, _SKIPPED_CALL_ADVICE.format(call=call))
+
     def _bounding_box(self) -> np.ndarray:
         lo, hi = _extent(self.particle_arrays)
         if self._run is not None:
-            lo = self._run.comm.allreduce(lo, "min")
-            hi = self._run.comm.allreduce(hi, "max")
+            with self._together("Interpolator(...) (its bounding box)"):
+                lo = self._run.comm.allreduce(lo, "min")
+                hi = self._run.comm.allreduce(hi, "max")
         return _box(lo, hi)
 
     def _check_same_call(self, prop: str, comp: int) -> tuple[int, np.ndarray] | None:
@@ -713,7 +738,9 @@ class Interpolator:
               if pa.num_real_particles]
         hmax = max(hs, default=-np.inf)
         if self._run is not None:
-            hmax = self._run.comm.allreduce(hmax, "max")
+            with self._together("Interpolator's points (Interpolator(...), set_domain or "
+                                "set_interpolation_points)"):
+                hmax = self._run.comm.allreduce(hmax, "max")
         if not np.isfinite(hmax):
             raise ValueError("Interpolator: the particle arrays have no particles")
         pa = get_particle_array(name="interpolate", x=x, y=y, z=z, h=hmax,
