@@ -725,7 +725,9 @@ def test_xdmf_index_grows_and_needs_coordinates(tmp_path):
         update_xdmf(tmp_path, "h")
 
 
-def test_update_xdmf_appends_and_rewrites_when_needed(tmp_path, monkeypatch):
+@pytest.mark.parametrize("reuse", [True, False], ids=["writers_summary", "read_back"])
+def test_update_xdmf_appends_and_rewrites_when_needed(tmp_path, monkeypatch, reuse):
+    monkeypatch.setattr(io.xdmf, "REUSE_WRITTEN", reuse)
     fluid = make_fluid()
     calls = []
     original = io.xdmf.file_info
@@ -736,10 +738,15 @@ def test_update_xdmf_appends_and_rewrites_when_needed(tmp_path, monkeypatch):
         dump(output_filename(tmp_path, "run", it), [fluid], {"t": float(it), "iteration": it})
         path = update_xdmf(tmp_path, "run", cache=cache)
     assert path == os.path.join(str(tmp_path), "run.xdmf")
-    # after the first, each call opens only the new file, and the cache holds
-    # one state, not a record per file
+    # after the first, each call opens only the new file (reads its metadata
+    # back), or none: dump's summary of the file it has just written is
+    # taken (io.xdmf.note_written); the cache holds one state, not a record
+    # per file
     names = [os.path.basename(c) for c in calls]
-    assert names[-3:] == ["run_10.hdf5", "run_20.hdf5", "run_30.hdf5"]
+    if reuse:
+        assert names == []
+    else:
+        assert names[-3:] == ["run_10.hdf5", "run_20.hdf5", "run_30.hdf5"]
     assert len(cache) == 1
     # the appended file is the file a whole rewrite gives, byte for byte
     appended = open(path, "rb").read()
@@ -1072,3 +1079,72 @@ def test_a_held_temporary_is_removed_by_discard_held_only_while_held(tmp_path):
     assert atomic.discard_held() == [] and os.path.exists(tmp)
     atomic.hold(tmp)
     assert atomic.discard_held() == [tmp] and not os.path.exists(tmp)
+
+
+def _xdmf_series(folder, steps, reuse, monkeypatch, arrays_at, **dump_options):
+    """The XDMF file of a series of outputs written and appended as a run
+    does, with the summaries read back (``reuse`` False) or the writer's."""
+    monkeypatch.setattr(io.xdmf, "REUSE_WRITTEN", reuse)
+    os.makedirs(folder)
+    cache = {}
+    for it in steps:
+        dump(output_filename(folder, "run", it), arrays_at(it),
+             {"t": 0.1 * it + 1e-17, "iteration": it}, **dump_options)
+        path = update_xdmf(folder, "run", cache=cache)
+    with open(path, "rb") as fh:
+        return fh.read()
+
+
+@pytest.mark.parametrize("options", [{"for_restart": True}, {}, {"compress": True}],
+                         ids=["restart", "output_arrays", "compressed"])
+def test_the_xdmf_from_the_writers_summary_is_the_one_read_back(tmp_path, monkeypatch,
+                                                                 options):
+    """The XDMF update took each new file's summary by reading its metadata
+    back (some 40 % of an output's time: scripts/bench_xdmf_update.py);
+    it now takes what dump knew. The XDMF file is the same byte for byte:
+    several arrays, one empty in some files, growing counts (the index file
+    grows: a rewrite), vector, tensor, integer and long properties."""
+    def arrays_at(it):
+        fluid = make_fluid(n=7 + it, seed=it)
+        walls = make_with_remote() if it % 2 else get_particle_array(name="halo", x=[],
+                                                                     y=[])
+        if not it % 2:
+            walls.add_property("vec", stride=3)
+        return [fluid, walls]
+
+    steps = [0, 1, 2, 3, 1500, 1501]
+    read_back = _xdmf_series(str(tmp_path / "a"), steps, False, monkeypatch, arrays_at,
+                             **options)
+    calls = []
+    original = io.xdmf.file_info
+    monkeypatch.setattr(io.xdmf, "file_info", lambda p: calls.append(p) or original(p))
+    from_writer = _xdmf_series(str(tmp_path / "b"), steps, True, monkeypatch, arrays_at,
+                               **options)
+    assert from_writer == read_back
+    assert b"run_1501.hdf5" in from_writer
+    # only the rewrite of the series (its first file, the larger index) reads
+    # files back: not each appended step
+    assert len(calls) < 2 * len(steps)
+    assert not any(c.endswith(("run_2.hdf5", "run_3.hdf5")) for c in calls)
+
+
+def test_a_file_changed_after_it_was_written_is_read_back(tmp_path, monkeypatch):
+    """The writer's summary holds while the file is as written (its stamp:
+    modification time and size); a file rewritten by someone else since
+    (here with other particles) is read back."""
+    cache = {}
+    dump(output_filename(tmp_path, "run", 0), [make_fluid()], {"t": 0.0, "iteration": 0})
+    update_xdmf(tmp_path, "run", cache=cache)
+    path = output_filename(tmp_path, "run", 1)
+    dump(path, [make_fluid()], {"t": 1.0, "iteration": 1})
+    known = dict(io.xdmf._WRITTEN)
+    other = str(tmp_path / "other.hdf5")
+    dump(other, [make_fluid(n=30)], {"t": 1.0, "iteration": 1})
+    os.replace(other, path)  # (the stamp of the file dump wrote is not its own now)
+    io.xdmf._WRITTEN.clear()
+    io.xdmf._WRITTEN.update(known)
+    update_xdmf(tmp_path, "run", cache=cache)
+    root, _ = xdmf_items(os.path.join(str(tmp_path), "run.xdmf"))
+    counts = [int(s.find("Grid/Topology").get("NumberOfElements"))
+              for s in root.find("Domain/Grid").findall("Grid")]
+    assert counts == [7, 30]

@@ -353,3 +353,40 @@ def test_solver_output_and_restart_on_any_rank_count(monkeypatch):
                      compare_by_gid(final, os.path.join(base, "r1_1", "dam_break_10.hdf5"),
                                     rtol=0.0)]
     assert_all_ranks(comm, problems, "solver output and restart")
+
+
+@pytest.mark.mpi
+def test_the_writers_summary_of_a_parallel_file_is_what_the_file_holds():
+    """The XDMF update takes rank 0's summary of the file dump has just
+    written on every rank (io.xdmf.note_written) instead of reading its
+    metadata back: the totals over the ranks, the layouts and the time are
+    what the file holds, and the series is the one read back, byte for
+    byte."""
+    from psph.solver.io import xdmf
+    comm = get_communicator()
+    base = shared_dir(comm)
+    scene = whole_scene()
+    share = Share(comm.rank, comm.size)
+    cache: dict = {}
+    for it in (0, 5, 10):
+        path = io.dump(io.output_filename(base, "run", it), my_share(scene, share),
+                       {"t": 0.1 * it, "iteration": it}, for_restart=True, mpi_comm=comm)
+        if comm.rank == 0:
+            io.update_xdmf(base, "run", cache=cache)
+    problems = []
+    if comm.rank == 0:
+        stamp, known = xdmf._WRITTEN[os.path.abspath(path)]
+        xdmf.REUSE_WRITTEN = False
+        try:
+            read = xdmf._summary(path)
+            whole = io.write_xdmf(io.get_files(base, "run"), os.path.join(base, "back.xdmf"))
+        finally:
+            xdmf.REUSE_WRITTEN = True
+        if known != read:
+            problems.append(f"the writer's summary {known} is not the file's {read}")
+        if known["arrays"]["fluid"]["num_particles"] != 700:
+            problems.append("not the total over the ranks")
+        appended = open(os.path.join(base, "run.xdmf"), "rb").read()
+        if appended != open(whole, "rb").read().replace(b"back", b"run"):
+            problems.append("the appended series differs from the one read back")
+    assert_all_ranks(comm, problems)

@@ -46,6 +46,7 @@ from .layout import (
     FORMAT_VERSION,
     OutputWriteError,
     _check_array_name,
+    _from_attribute,
     _parameters_json,
     _solver_attributes,
     _with_extension,
@@ -467,4 +468,13 @@ def dump(filename: str | os.PathLike, particles: Any, solver_data: Mapping[str, 
         lambda tmp: _write_hdf5(tmp, arrays, plans, solver, params, detailed_output,
                                 only_real, compress, limit, checksum, handoff),
         lambda tmp: _append_hdf5(tmp, arrays, plans, limit, handoff), handoff)
+    if comm.rank == 0:
+        # (what the XDMF update would read back from the file: it is known)
+        from .xdmf import note_written
+        note_written(path, {
+            "arrays": {data.name: {"num_particles": plan.total,
+                                   "properties": {p: (data.stride[p], data.types[p])
+                                                  for p in data.properties}}
+                       for data, plan in zip(arrays, plans)},
+            "solver_data": {"t": _from_attribute(solver.get("t", 0.0))}})
     return path

@@ -32,15 +32,46 @@ _XDMF_NUMBER = {"double": ("Float", 8), "float": ("Float", 4), "int": ("Int", 4)
 _XDMF_ATTRIBUTE = {1: "Scalar", 3: "Vector", 6: "Tensor6", 9: "Tensor"}
 
 
+#: whether :func:`_summary` takes a file's summary from its writer (a
+#: benchmark's switch: ``scripts/bench_xdmf_update.py`` compares both ways)
+REUSE_WRITTEN = True
+
+#: the summaries of the output files this process wrote last, by absolute
+#: path, with the file's stamp (modification time, size) as written
+_WRITTEN: dict[str, tuple[tuple[int, int] | None, dict[str, Any]]] = {}
+_WRITTEN_KEPT = 8
+
+
+def note_written(path: str, summary: dict[str, Any]) -> None:
+    """What :func:`~psph.solver.io.writer.dump` knows of the file it has
+    just written (and renamed): each array's particle count and property
+    layout, the time; :func:`_summary` uses it instead of reading the
+    file's metadata back (some 40 % of an output's time:
+    ``scripts/bench_xdmf_update.py``, docs/performance.md) while the file is
+    as it was written. The last few files only (a run's XDMF update takes
+    each one after its output)."""
+    key = os.path.abspath(path)
+    _WRITTEN.pop(key, None)
+    _WRITTEN[key] = (_stamp(path), summary)
+    while len(_WRITTEN) > _WRITTEN_KEPT:
+        _WRITTEN.pop(next(iter(_WRITTEN)))
+
+
 def _summary(path: str, layouts: dict | None = None) -> dict[str, Any]:
     """What the XDMF file needs of ``path``: its time, and each array's
-    particle count and property layout.
+    particle count and property layout (from :func:`note_written` for a
+    file this process has just written and that has not changed since;
+    else read from the file's metadata).
 
     ``layouts`` (kept by the caller between files) holds one shared copy of
     each array's property layout, the same in every file of a run, so that
     the summaries of many files do not each hold their own.
     """
-    info = file_info(path)
+    known = _WRITTEN.get(os.path.abspath(path)) if REUSE_WRITTEN else None
+    if known is not None and known[0] is not None and known[0] == _stamp(path):
+        info = known[1]
+    else:
+        info = file_info(path)
     layouts = {} if layouts is None else layouts
     arrays = {}
     for name, array in info["arrays"].items():
