@@ -541,12 +541,22 @@ def test_a_refresh_nothing_reads_before_the_next_one_travels_with_it():
     assert sched == {at["WriteQ"]: {"fluid": ["h", "p", "q"]}}
 
 
+class _ScaleHAfterPython(E.ScaleH):
+    """ScaleH with a ``py_initialize``: Python before its pass that may read
+    or write any property, p on the copies too (the refresh of p must have
+    arrived: it cannot travel past it with q's)."""
+
+    def py_initialize(self, dst, t, dt):
+        dst.h[:] = dst.h * (1.0 + 0.0 * dst.p.max())
+
+
 @pytest.mark.parametrize("between, why", [
     (Group([E.ReadPQ("fluid", ["fluid"])]), "a pass in between reads s_p"),
     (Group([E.ScaleH("fluid")], condition=lambda t, dt: True), "a group that may not run"),
     (Group([E.ScaleH("fluid")], iterate=True, max_iterations=2), "an iterated group"),
     (Group([E.CountIterations("fluid")]), "a group with reduce()"),
     (Group([E.ScaleH("fluid")], update_nnps=True), "a neighbour rebuild"),
+    (Group([_ScaleHAfterPython("fluid")]), "Python the plan does not see (py_initialize)"),
 ])
 def test_a_refresh_stays_after_its_writer_when_the_way_to_the_next_is_not_plain(
         between, why):

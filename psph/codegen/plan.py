@@ -960,9 +960,13 @@ def refresh_schedule(groups: Sequence[GroupPlan]) -> dict[int, dict[str, list[st
 def _plain(group: Group) -> bool:
     """A group that always runs its passes once, in order, with nothing
     between them and the next group's (no condition, iteration, sub-groups,
-    callbacks, neighbour rebuild or ``reduce``)."""
+    callbacks, neighbour rebuild or ``reduce``) and no Python before them
+    that the plan does not see (an equation's ``py_initialize``, which may
+    read or write any property, on the copies too)."""
     return not (group.condition is not None or group.iterate or group.pre is not None
-                or group.post is not None or group.update_nnps or group.has_subgroups)
+                or group.post is not None or group.update_nnps or group.has_subgroups
+                or any(callable(getattr(eq, "py_initialize", None))
+                       for eq in group.equations))
 
 
 def _coalesce_refreshes(groups: Sequence[GroupPlan],
