@@ -353,14 +353,22 @@ class DamBreakLobovsky(Scene):
     # -- measurements (collective) -----------------------------------------------------
     @reads_only
     def record(self, solver):
+        """The leading particle, the water's front and the particles outside
+        the tank now. Two reductions a step (collective): the leading
+        particle's x (a max), then the fluid fraction along the bed near it
+        with the count of particles outside appended (a sum; the count is an
+        integer, exact in a double, and the fractions' sums are the ones a
+        reduction of their own gives: tests/test_example_dam_break_lobovsky.py).
+        It made three: the count had a reduction of its own."""
         fluid = self.particles[0]
         n = fluid.num_real_particles
         xmax = parallel_reduce_array(float(np.max(fluid.x[:n])) if n else -np.inf, "max")
         out = outside_tank(fluid.x[:n], fluid.y[:n], self.dx, TANK_LENGTH)
-        self.outside = max(self.outside, int(parallel_reduce_array(out, "sum")))
+        front, outside = self._wet_front_and_sum(solver, float(xmax), out)
+        self.outside = max(self.outside, int(outside))
         self.history.append((solver.t * time_scale(),
                              (float(xmax) + 0.5 * self.dx - COLUMN_LENGTH) / H,
-                             (self.wet_front(solver, float(xmax)) - COLUMN_LENGTH) / H))
+                             (front - COLUMN_LENGTH) / H))
 
     def wet_front(self, solver, xmax: float) -> float:
         """The front of the water on the bed: the largest x where the fluid
@@ -370,18 +378,30 @@ class DamBreakLobovsky(Scene):
         spacings behind the leading particle, then along the whole bed; NaN
         when no point there is wet (walls that hold the water off the bed).
         Collective."""
+        return self._wet_front_and_sum(solver, xmax, 0)[0]
+
+    def _wet_front_and_sum(self, solver, xmax: float, count: int) -> tuple[float, float]:
+        """:meth:`wet_front`, and ``count`` summed over the ranks in its
+        first reduction (one reduction for both)."""
         fluid = self.particles[0]
+        total = None
         for lo in (xmax - 10.0 * self.dx, 0.0):
             xs = np.arange(max(lo, 0.0), min(xmax + self.dx, TANK_LENGTH), 0.25 * self.dx)
             pts = np.zeros((len(xs), 3))
             pts[:, 0], pts[:, 1] = xs, 0.5 * self.dx
             phi, _ = fluid_sums(pts, [fluid], solver.kernel, 2)
-            phi = np.asarray(parallel_reduce_array(phi, "sum"))
+            if total is None:
+                summed = np.asarray(parallel_reduce_array(
+                    np.append(phi, np.float64(count)), "sum"))
+                phi, total = summed[:-1], float(summed[-1])
+            else:
+                phi = np.asarray(parallel_reduce_array(phi, "sum"))
             if len(xs) and phi.max() >= 0.5:
-                return surface_height(xs, phi)
+                return surface_height(xs, phi), total
         # no water half a spacing above the bed (dynamic walls hold it off
         # by about a smoothing length): undefined, not the column's edge
-        return math.nan
+        assert total is not None
+        return math.nan, total
 
     def summary(self) -> dict:
         series = self.probes.series()

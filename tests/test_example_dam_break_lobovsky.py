@@ -124,3 +124,71 @@ def test_front_error_skips_an_undefined_front():
     dev, _ = lob.front_error(te, X)
     assert math.isfinite(dev) and abs(dev) < 0.05  # interpolated across the gaps
     assert math.isnan(lob.front_error(te, np.full_like(xe, np.nan))[0])
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("wall", ["adami", "dynamic"])
+def test_the_record_makes_one_reduction_fewer_a_step_with_the_same_results(
+        tmp_path_factory, wall):
+    """The scene's record made three reductions a step (the leading
+    particle's x, the count of particles outside the tank, the fluid
+    fraction along the bed); the count now travels in the fraction's sum.
+    On every rank count the same results, bit for bit, as the record with
+    three: the history (front, leading particle), the count, the probes'
+    series; and one allreduce fewer per record, counted on the communicator."""
+    from psph.base.read_only import reads_only
+    from psph.base.reduce_array import parallel_reduce_array
+    from psph.parallel.communicator import get_communicator, install_parallel_reducer
+    from psph.parallel.testing import assert_all_ranks
+
+    comm = get_communicator()
+
+    class ThreeReductions(lob.DamBreakLobovsky):
+        @reads_only
+        def record(self, solver):  # (the record as it was)
+            fluid = self.particles[0]
+            n = fluid.num_real_particles
+            xmax = parallel_reduce_array(float(np.max(fluid.x[:n])) if n else -np.inf, "max")
+            out = lob.outside_tank(fluid.x[:n], fluid.y[:n], self.dx, lob.TANK_LENGTH)
+            self.outside = max(self.outside, int(parallel_reduce_array(out, "sum")))
+            self.history.append((solver.t * lob.time_scale(),
+                                 (float(xmax) + 0.5 * self.dx - lob.COLUMN_LENGTH) / lob.H,
+                                 (self.wet_front(solver, float(xmax)) - lob.COLUMN_LENGTH)
+                                 / lob.H))
+
+    def run(cls):
+        out = comm.bcast(str(tmp_path_factory.mktemp("lob")) if comm.rank == 0 else None)
+        calls = []
+        original = comm.allreduce
+
+        def counted(*args, **kwargs):
+            calls.append(1)
+            return original(*args, **kwargs)
+
+        comm.allreduce = counted
+        try:
+            app = cls(fname="lob")
+            app.run(["--dx", "0.03", "--max-steps", "25", "--wall", wall, "-q",
+                     "--no-progress", "--no-plot", "--pfreq", "100", "-d", out])
+        finally:
+            del comm.allreduce  # (the instance's own attribute: the method again)
+            install_parallel_reducer(comm)
+        return app, len(calls), read_probes(out)
+
+    merged, merged_calls, merged_probes = run(lob.DamBreakLobovsky)
+    separate, separate_calls, separate_probes = run(ThreeReductions)
+    problems = []
+    a, b = np.array(merged.history), np.array(separate.history)
+    if a.shape != b.shape or a.tobytes() != b.tobytes():
+        problems.append("the histories differ")
+    if merged.outside != separate.outside:
+        problems.append(f"outside {merged.outside} against {separate.outside}")
+    for name in ("t", "P1", "P2", "P3", "P4"):
+        if np.asarray(merged_probes[name]).tobytes() != \
+                np.asarray(separate_probes[name]).tobytes():
+            problems.append(f"the probes' {name} differ")
+    records = len(merged.history)
+    if records != 26 or separate_calls - merged_calls != records:
+        problems.append(f"{separate_calls} and {merged_calls} allreduces for {records} "
+                        "records: not one fewer a record")
+    assert_all_ranks(comm, problems)
