@@ -546,3 +546,47 @@ def test_order1_over_distributed_arrays_gathers_no_particles(periodic):
     finally:
         for name in originals:
             delattr(comm, name)
+
+
+#: a correct job: rank 1 is slow before a gather to rank 2; rank 0 leaves the
+#: gather at once and waits in a labelled block while rank 2 still waits in
+#: the gather (behind, not skipping)
+BEHIND_NOT_SKIPPING = """
+    import time
+    from psph.parallel.communicator import get_communicator
+    comm = get_communicator()
+    wd = comm.watchdog
+    if comm.rank == 1:
+        time.sleep(3.0)
+    comm.gather(comm.rank, root=2)
+    with wd.labelled("Interpolator.interpolate", "advice"):
+        comm.allreduce(1.0, "sum")
+    comm.send(1, (comm.rank + 1) % comm.size)  # (point-to-point: not counted as
+    comm.recv((comm.rank - 1) % comm.size)      # collectives)
+    with wd.labelled("Interpolator.interpolate", "advice"):
+        comm.allreduce(1.0, "sum")
+    print("done", comm.rank, flush=True)
+"""
+
+
+def test_a_rank_behind_in_an_earlier_collective_is_not_taken_for_one_that_skipped(tmp_path):
+    """The labelled check ended a correct job: a rank still waiting in an
+    earlier collective that has not completed for it (a gather to a root
+    that waits for a slow rank) is behind, not elsewhere; the ranks' counts
+    of collectives tell the two apart."""
+    import subprocess
+    import sys
+    import textwrap
+
+    from test_parallel_guard import clean_env
+
+    from psph.parallel.launcher import mpiexec_command
+    script = tmp_path / "behind.py"
+    script.write_text(textwrap.dedent(BEHIND_NOT_SKIPPING))
+    out = subprocess.run([*mpiexec_command(3), sys.executable, str(script)],
+                         env=clean_env(), capture_output=True, text=True, timeout=120,
+                         cwd=tmp_path)
+    text = out.stdout + out.stderr
+    assert out.returncode == 0, text
+    assert sorted(line for line in out.stdout.splitlines() if line.startswith("done")) == \
+        ["done 0", "done 1", "done 2"], text

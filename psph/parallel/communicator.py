@@ -258,9 +258,9 @@ class MPICommunicator(_Timed):
             self.watchdog.timeout = float(timeout)
         return self.watchdog
 
-    def _tic(self) -> float:
+    def _tic(self, collective: bool = True) -> float:
         if self.watchdog is not None:
-            self.watchdog.enter()
+            self.watchdog.enter(collective)
         return time.perf_counter()
 
     def _toc(self, t0: float) -> None:
@@ -343,13 +343,13 @@ class MPICommunicator(_Timed):
 
     def send(self, obj: Any, dest: int, tag: int = 0) -> None:
         """Send a small Python object to rank ``dest`` (pickled; blocking)."""
-        t0 = self._tic()
+        t0 = self._tic(collective=False)
         self.mpi_comm.send(obj, dest=dest, tag=tag)
         self._toc(t0)
 
     def recv(self, source: int, tag: int = 0) -> Any:
         """Receive the object that rank ``source`` sent with :meth:`send`."""
-        t0 = self._tic()
+        t0 = self._tic(collective=False)
         out = self.mpi_comm.recv(source=source, tag=tag)
         self._toc(t0)
         return out

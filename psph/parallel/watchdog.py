@@ -23,8 +23,10 @@ a second (it never busy-waits), then does two things:
   (``Interpolator.interpolate``, a PySPH script's ``if rank == 0:``), is
   :meth:`Watchdog.labelled`. A rank that has waited in one for
   :data:`LABELLED_CHECK` seconds asks the others where they are; another
-  rank waiting in a collective *outside* the block means it skipped the
-  call, and the job ends at once with the label's advice::
+  rank waiting in a collective *outside* the block, and not behind (its
+  count of collectives, point-to-point calls left out, at least this
+  rank's), means it skipped the call, and the job ends at once with the
+  label's advice::
 
       psph: rank 0 of 2 waits in Interpolator.interpolate (called at
       post.py:12 in post_step), but rank 1 waits in another collective call
@@ -140,6 +142,8 @@ class Watchdog:
         self.timeout = timeout_from_environment() if timeout is None else float(timeout)
         #: number of collectives entered so far, and the state of the current one
         self.seq = 0
+        self.cseq = 0
+        self.in_collective = False
         self.active = False
         self.op = ""
         self.entered = 0.0
@@ -163,8 +167,15 @@ class Watchdog:
         atexit.register(self.close)
 
     # -- called by the communicator around every collective (main thread) ---------
-    def enter(self) -> None:
+    def enter(self, collective: bool = True) -> None:
+        """A collective (or, ``collective`` False, a point-to-point call)
+        begins; ``seq`` counts both, ``cseq`` the collectives only, which
+        every rank makes alike (point-to-point calls differ by rank: the
+        output writer's token ring, its compressed chunks' hand-offs)."""
         self.seq += 1
+        self.in_collective = collective
+        if collective:
+            self.cseq += 1
         self.op = sys._getframe(2).f_code.co_name
         self.entered = time.monotonic()
         self.op_label = self.label
@@ -239,7 +250,8 @@ class Watchdog:
     def _status(self) -> dict[str, Any]:
         return {"seq": self.seq, "active": self.active, "op": self.op,
                 "waited": time.monotonic() - self.entered if self.active else 0.0,
-                "where": self._where(), "label": self.op_label if self.active else None}
+                "where": self._where(), "label": self.op_label if self.active else None,
+                "cseq": self.cseq, "collective": self.in_collective}
 
     def _ask_others(self) -> dict[int, dict[str, Any]]:
         """Every other rank's :meth:`_status`, as far as they answer within
@@ -269,12 +281,18 @@ class Watchdog:
     def _check_labelled(self) -> None:
         """This rank waits in a labelled collective: end the job if another
         rank waits in a collective outside that block (it skipped the call)."""
-        seq, label, advice = self.seq, self.op_label, self.advice
+        seq, cseq, label, advice = self.seq, self.cseq, self.op_label, self.advice
         answers = self._ask_others()
         if not self.active or self.seq != seq:
             return  # the collective completed meanwhile
+        # A rank that skipped the block waits in a collective outside it that
+        # is at least its k-th, this one's being the k-th; one merely behind
+        # (still in an earlier collective that has not completed for it: a
+        # tree bcast, a gather to a root that waits for a slow rank) is at an
+        # earlier count, and is left alone.
         elsewhere = [(r, a) for r, a in sorted(answers.items())
-                     if a["active"] and a.get("label") != label and a["waited"] > 0.5]
+                     if a["active"] and a.get("collective") and a.get("label") != label
+                     and a["waited"] > 0.5 and a.get("cseq", -1) >= cseq]
         if not elsewhere:
             return
         said = "; ".join(f"rank {r} waits in another collective call ({a['op']} at "
