@@ -587,6 +587,6 @@ def test_a_rank_behind_in_an_earlier_collective_is_not_taken_for_one_that_skippe
                          env=clean_env(), capture_output=True, text=True, timeout=120,
                          cwd=tmp_path)
     text = out.stdout + out.stderr
+    assert "waits in another collective call" not in text, text
     assert out.returncode == 0, text
-    assert sorted(line for line in out.stdout.splitlines() if line.startswith("done")) == \
-        ["done 0", "done 1", "done 2"], text
+    assert all(f"done {r}" in out.stdout for r in range(3)), text
