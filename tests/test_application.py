@@ -964,6 +964,33 @@ def test_sigterm_ends_a_serial_run_saying_where_it_stopped(tmp_path):
         False, 2, str(last), "terminated (SIGTERM)")
 
 
+_KILLED_SCRIPT = _SCRIPT_HEAD + """
+class Kill(Tool):
+    def pre_step(self, solver):
+        if solver.count == 3:
+            os.kill(os.getpid(), signal.SIGKILL)  # kill -9, the OOM killer, a lost node
+""" + _SCRIPT_TAIL
+
+
+def test_a_run_killed_outright_leaves_an_info_file_naming_its_last_output(tmp_path):
+    """A process killed with no chance to say anything (SIGKILL) left the info
+    file of set-up: iterations 0, no output, though outputs 0 and 2 were
+    complete. The info file is now brought up to date at each output."""
+    from psph.solver import io
+
+    run, said = _run_script(tmp_path, "killed.py", _KILLED_SCRIPT,
+                            "--max-steps", "5", "--pfreq", "2")
+    assert run.returncode == -9, said
+    last = tmp_path / "out" / "periodic_2.hdf5"
+    assert get_files(str(tmp_path / "out"), "periodic")[-1] == str(last)
+    with open(tmp_path / "out" / "periodic.info") as fh:
+        info = json.load(fh)
+    assert (info["completed"], info["iterations"], info["last_output"]) == (
+        False, 2, str(last))
+    assert "stopped" not in info
+    assert info["t"] == io.load(str(last))["solver_data"]["t"]
+
+
 class _SigtermAtStep2(Tool):
     def pre_step(self, solver):
         if solver.count == 2:

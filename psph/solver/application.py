@@ -1213,6 +1213,9 @@ class Application:
                 solver._dt_undamped *= o.rescale_dt
         # Every output file records the run's wall time so far, all its parts.
         solver.state_hooks.append(self._wall_state)
+        # The info file names each output as it is complete: a process killed
+        # outright (kill -9, the OOM killer, a lost node) says nothing more.
+        solver.output_hooks.append(self._record_output)
         # (before the probes, which start their series file)
         self._set_aside_earlier_outputs(restart_data)
         self._setup_probes(periodic_domain, restart_data)
@@ -1633,6 +1636,21 @@ class Application:
         except Exception:  # noqa: BLE001 - the run's own error goes on
             logger.debug("psph: could not record the stopped run in %s", self.info_filename,
                          exc_info=True)
+
+    def _record_output(self, fname: str) -> None:
+        """Rank 0 brings the info file up to date after each output (no
+        collective; best effort, as :meth:`_write_stopped_info`): a run killed
+        with no chance to record how far it got (SIGKILL) leaves an info file
+        whose ``last_output`` is the file to restart from."""
+        s = self.solver
+        if s is None or self.comm.rank != 0:
+            return
+        part = 0.0 if self._run_start is None else time.perf_counter() - self._run_start
+        try:
+            self._write_info_file(s, part, False, [peak_rss_mib()], None, None)
+        except Exception:  # noqa: BLE001 - a full disk: the next output says so
+            logger.debug("psph: could not record the output %s in %s", fname,
+                         self.info_filename, exc_info=True)
 
     def _write_info_file(self, s: Any, wall: float, completed: bool | None, rss: Any,
                          per_rank: Any, removed: dict[str, int] | None,

@@ -272,6 +272,9 @@ class Solver:
         #: callables returning extra entries for the solver data of output
         #: files (e.g. the number of probe samples taken)
         self.state_hooks: list[Callable[[], dict[str, Any]]] = []
+        #: callables called on every rank with each output file's name once
+        #: the file is complete (the application's info file follows them)
+        self.output_hooks: list[Callable[[str], None]] = []
         self.timing: dict[str, float] = {"setup": 0.0, "compile": 0.0, "steps": 0.0,
                                          "output": 0.0, "nsteps": 0}
         self._rho_ref: dict[str, float] = {}
@@ -752,6 +755,8 @@ class Solver:
         comm.barrier()
         self.output_count += 1
         self.last_output = fname
+        for hook in self.output_hooks:
+            hook(fname)
         self.timing["output"] += time.perf_counter() - start
         return fname
 
