@@ -9,7 +9,14 @@ from equations_ode import Drain, PrescribedAcceleration, Spring
 from psph.base.kernels import CubicSpline
 from psph.base.nnps import LinkedListNNPS
 from psph.base.utils import get_particle_array, get_particle_array_wcsph
-from psph.sph.integrator import EPECIntegrator, EulerIntegrator, Integrator, PECIntegrator
+from psph.sph.equation import Equation
+from psph.sph.integrator import (
+    EPECIntegrator,
+    EulerIntegrator,
+    Integrator,
+    PECIntegrator,
+    TVDRK3Integrator,
+)
 from psph.sph.integrator_step import (
     EulerStep,
     OneStageRigidBodyStep,
@@ -17,6 +24,8 @@ from psph.sph.integrator_step import (
     WCSPHBoundaryStep,
     WCSPHClampedBoundaryStep,
     WCSPHStep,
+    WCSPHTVDRK3BoundaryStep,
+    WCSPHTVDRK3Step,
 )
 from psph.sph.wc.basic import TaitEOSHGCorrection
 
@@ -61,6 +70,7 @@ def run(integrator_cls, stepper, dt):
     (EulerIntegrator, EulerStep, 1),
     (PECIntegrator, WCSPHStep, 2),
     (EPECIntegrator, WCSPHStep, 2),
+    (TVDRK3Integrator, WCSPHTVDRK3Step, 3),
 ])
 def test_convergence_order(integrator_cls, stepper_cls, order):
     dts = [0.02, 0.01, 0.005]
@@ -69,6 +79,43 @@ def test_convergence_order(integrator_cls, stepper_cls, order):
     assert errors[-1] < errors[0]
     for r in rates:
         assert abs(r - order) < 0.25, (errors, rates)
+
+
+class _TimeSquaredRates(Equation):
+    """du/dt = 3 t^2 and drho/dt = 3 t^2: u(t) = rho(t) - rho(0) = t^3."""
+
+    def loop(self, d_idx, d_au, d_av, d_ax, d_ay, d_arho, t):
+        d_au[d_idx] = 3.0 * t * t
+        d_av[d_idx] = 0.0
+        d_ax[d_idx] = 0.0
+        d_ay[d_idx] = 0.0
+        d_arho[d_idx] = 3.0 * t * t
+
+
+def test_tvd_rk3_evaluates_at_its_stages_times():
+    """TVD-RK3's stages stand at t, t + dt and t + dt/2 (weights 1/6, 1/6,
+    2/3: Simpson's rule), which integrates 3 t^2 exactly; at PySPH's stated
+    times (t + dt/3, t + 2 dt/3) it would not. The post-stage callbacks are
+    told the same times. The boundary step integrates the density alike."""
+    fluid = make_particles()
+    wall = get_particle_array_wcsph(name="wall", x=[3.0], y=[3.0], h=0.1, m=1.0, rho=1.0)
+    kernel = CubicSpline(dim=2)
+    nnps = LinkedListNNPS(2, [fluid, wall], radius_scale=kernel.radius_scale)
+    integrator = TVDRK3Integrator(fluid=WCSPHTVDRK3Step(), wall=WCSPHTVDRK3BoundaryStep())
+    integrator.setup([fluid, wall], [_TimeSquaredRates("fluid"), _TimeSquaredRates("wall")],
+                     kernel, 2, nnps)
+    seen = []
+    integrator.set_post_stage_callback(lambda t, dt, stage: seen.append((stage, t)))
+    u0 = fluid.u.copy()
+    t, dt = 0.0, 0.25
+    for _ in range(4):
+        integrator.step(t, dt)
+        t += dt
+    np.testing.assert_allclose(fluid.u - u0, 1.0, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(fluid.rho, 2.0, rtol=0, atol=1e-14)
+    assert wall.rho[0] == pytest.approx(2.0, abs=1e-14)
+    assert seen[:3] == [(1, 0.25), (2, 0.125), (3, 0.25)]
+    assert integrator.stage_names() == ["initialize", "stage1", "stage2", "stage3"]
 
 
 def test_base_integrator_steps_as_pec():

@@ -12,8 +12,19 @@ from psph.solver.application import Application
 from psph.solver.solver import Solver
 from psph.sph.basic_equations import ContinuityEquation, SummationDensity, XSPHCorrection
 from psph.sph.equation import Group
-from psph.sph.integrator import EPECIntegrator, EulerIntegrator, PECIntegrator
-from psph.sph.integrator_step import EulerStep, WCSPHBoundaryStep, WCSPHStep
+from psph.sph.integrator import (
+    EPECIntegrator,
+    EulerIntegrator,
+    PECIntegrator,
+    TVDRK3Integrator,
+)
+from psph.sph.integrator_step import (
+    EulerStep,
+    WCSPHBoundaryStep,
+    WCSPHStep,
+    WCSPHTVDRK3BoundaryStep,
+    WCSPHTVDRK3Step,
+)
 from psph.sph.scheme import Scheme, SchemeChooser, WCSPHScheme
 from psph.sph.wc.basic import (
     ContinuityEquationDeltaSPH,
@@ -426,6 +437,17 @@ def test_configure_solver_options():
     assert (solver.dt, solver.adaptive_timestep, solver.cfl) == (1e-4, True, 0.2)
     assert solver.output_at_times == [0.1]
     assert s.get_timestep(cfl=0.25) == pytest.approx(0.25 * HDX * DX / C0)
+
+
+def test_configure_solver_with_tvd_rk3_gives_its_steppers():
+    """PySPH's WCSPHScheme steps with TVDRK3Integrator; psph refused it
+    (no default steppers)."""
+    s = make_scheme()
+    s.configure_solver(integrator_cls=TVDRK3Integrator)
+    integ = s.get_solver().integrator
+    assert isinstance(integ, TVDRK3Integrator)
+    assert isinstance(integ.steppers["fluid"], WCSPHTVDRK3Step)
+    assert isinstance(integ.steppers["boundary"], WCSPHTVDRK3BoundaryStep)
 
 
 def test_configure_solver_errors():

@@ -339,3 +339,41 @@ class PECTransportIntegrator(Integrator):
         self.compute_accelerations(t + dt)
         self.stage2()
         self.do_post_stage(dt, 2)
+
+
+class TVDRK3Integrator(Integrator):
+    r"""The third-order total-variation-diminishing Runge-Kutta scheme of Shu &
+    Osher (1988), as PySPH's: three evaluations per step, each followed by a
+    stage of the steppers (:class:`~psph.sph.integrator_step.WCSPHTVDRK3Step`),
+
+    .. math::
+
+        y^{(1)} = y^n + \Delta t\, F(y^n), \qquad
+        y^{(2)} = \tfrac34 y^n + \tfrac14 \left(y^{(1)} + \Delta t\, F(y^{(1)})\right),
+
+        y^{n+1} = \tfrac13 y^n + \tfrac23 \left(y^{(2)} + \Delta t\, F(y^{(2)})\right).
+
+    The stages' states belong to the times :math:`t + \Delta t` and
+    :math:`t + \Delta t/2`, at which the second and third evaluations run
+    and the post-stage callbacks are told they are (PySPH 1.0b2 says
+    :math:`t + \Delta t/3` and :math:`t + 2\Delta t/3`: the same states, only
+    a time-dependent equation sees the difference).
+    """
+
+    evaluations_per_step = 3
+    needs_initial_acceleration = False
+
+    def one_timestep(self, t: float, dt: float) -> None:
+        self.initialize()
+        self.compute_accelerations(t)
+        self.stage1()
+        self.update_domain()
+        self.do_post_stage(dt, 1)
+        self.compute_accelerations(t + dt)
+        self.stage2()
+        self.update_domain()
+        self.do_post_stage(0.5 * dt, 2)
+        self.compute_accelerations(t + 0.5 * dt)
+        self.stage3()
+        self.update_domain()
+        self.do_post_stage(dt, 3)

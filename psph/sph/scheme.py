@@ -43,8 +43,8 @@ from ..base.particle_array import ParticleArray
 from ..base.utils import get_particle_array_wcsph
 from .basic_equations import ContinuityEquation, SummationDensity, XSPHCorrection
 from .equation import Group
-from .integrator import EPECIntegrator, Integrator, PECIntegrator
-from .integrator_step import WCSPHBoundaryStep, WCSPHStep
+from .integrator import EPECIntegrator, Integrator, PECIntegrator, TVDRK3Integrator
+from .integrator_step import WCSPHBoundaryStep, WCSPHStep, WCSPHTVDRK3BoundaryStep, WCSPHTVDRK3Step
 from .wc.basic import (
     ContinuityEquationDeltaSPH,
     ContinuityEquationDeltaSPHPreStep,
@@ -624,10 +624,12 @@ class WCSPHScheme(Scheme):
       PySPH gives them a ``WCSPHStep`` whose accelerations stay zero: the
       same motion (none), without the dead updates.
     * The integrators with default steppers are
-      :class:`~psph.sph.integrator.PECIntegrator` (default) and
-      :class:`~psph.sph.integrator.EPECIntegrator`; psph has no
-      ``TVDRK3Integrator``. Other integrator classes need ``extra_steppers``
-      for every fluid and solid.
+      :class:`~psph.sph.integrator.PECIntegrator` (default),
+      :class:`~psph.sph.integrator.EPECIntegrator` and
+      :class:`~psph.sph.integrator.TVDRK3Integrator` (fluids with
+      :class:`~psph.sph.integrator_step.WCSPHTVDRK3Step`, dynamic walls with
+      :class:`~psph.sph.integrator_step.WCSPHTVDRK3BoundaryStep`). Other
+      integrator classes need ``extra_steppers`` for every fluid and solid.
     * Solid arrays get no ``lb_weight`` constant: psph balances load by
       measured cost.
     """
@@ -764,16 +766,18 @@ class WCSPHScheme(Scheme):
         cls = self._integrator_class(integrator_cls, PECIntegrator)
         steppers = dict(extra_steppers or {})
         missing = [n for n in self.fluids + self.solids if n not in steppers]
-        if missing and not issubclass(cls, (PECIntegrator, EPECIntegrator)):
-            raise ValueError(f"{owner}: the WCSPH steppers run only with PECIntegrator or "
-                             f"EPECIntegrator, not {cls.__name__}; give extra_steppers for "
-                             f"arrays {missing}")
+        rk3 = issubclass(cls, TVDRK3Integrator)
+        if missing and not (rk3 or issubclass(cls, (PECIntegrator, EPECIntegrator))):
+            raise ValueError(f"{owner}: the WCSPH steppers run only with PECIntegrator, "
+                             f"EPECIntegrator or TVDRK3Integrator, not {cls.__name__}; give "
+                             f"extra_steppers for arrays {missing}")
         for name in self.fluids:
-            steppers.setdefault(name, WCSPHStep())
+            steppers.setdefault(name, WCSPHTVDRK3Step() if rk3 else WCSPHStep())
         if self.wall == "dynamic":
             # (generalised walls take their density from their pressure)
             for name in self.solids:
-                steppers.setdefault(name, WCSPHBoundaryStep())
+                steppers.setdefault(name, WCSPHTVDRK3BoundaryStep() if rk3
+                                    else WCSPHBoundaryStep())
         if kw.get("dt") is None:
             kw["dt"] = self.get_timestep()
         self._make_solver(cls(**steppers), kernel, **kw)
