@@ -18,7 +18,7 @@ import contextlib
 import os
 import sys
 import time
-from typing import Any, ContextManager, List, Protocol, Sequence, Tuple
+from typing import Any, Callable, ContextManager, List, Protocol, Sequence, Tuple
 
 import numpy as np
 
@@ -195,6 +195,31 @@ class SerialCommunicator(_Timed):
 
     def wtime(self) -> float:
         return time.perf_counter()
+
+
+#: seconds MPI Abort has to end the job before the rank is ended from outside
+ABORT_GRACE = 10.0
+
+_BEFORE_ABORT: list[Callable[[], object]] = []
+
+
+def call_before_abort(clean_up: Callable[[], object]) -> None:
+    """Run ``clean_up()`` (once registered, each time) when this rank ends
+    the job with MPI Abort: MPI then kills every rank at once, so a rank
+    holding a half-written file's name must remove it first (the output
+    writer's hidden temporary files, :mod:`psph.solver.io.atomic`)."""
+    if clean_up not in _BEFORE_ABORT:
+        _BEFORE_ABORT.append(clean_up)
+
+
+def run_before_abort() -> None:
+    """The :func:`call_before_abort` clean-ups; their errors are ignored
+    (the job is ending: a clean-up must not stop the abort)."""
+    for clean_up in list(_BEFORE_ABORT):
+        try:
+            clean_up()
+        except Exception:  # noqa: BLE001, S110
+            pass
 
 
 class MPICommunicator(_Timed):
@@ -482,11 +507,21 @@ class MPICommunicator(_Timed):
         return recv, np.asarray(counts, dtype=np.int64)
 
     def abort(self, message: str = "", code: int = 1) -> None:
-        """Print ``message`` to stderr and end every rank of the job (MPI Abort)."""
+        """Print ``message`` to stderr and end every rank of the job (MPI Abort),
+        after the :func:`call_before_abort` clean-ups."""
+        run_before_abort()
         if message:
             sys.stderr.write(message.rstrip("\n") + "\n")
         sys.stderr.flush()
         sys.stdout.flush()
+        # MPI Abort that does not return (seen after a SIGTERM) would keep
+        # the rank, and the job, for good: past ABORT_GRACE a watcher
+        # process ends the rank, and mpiexec then the others.
+        from ..base.process_deadline import end_process_unless_gone
+        end_process_unless_gone(
+            ABORT_GRACE, f"psph: rank {self.rank} of {self.size}: MPI Abort has not ended "
+            f"the job within {ABORT_GRACE:g} s; the rank is ended from outside (and "
+            "mpiexec then ends the other ranks)")
         # MPI_Abort makes the launcher kill every rank at once; give it a moment
         # to forward what this rank just printed, or the message can be lost.
         time.sleep(0.25)
