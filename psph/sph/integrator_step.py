@@ -110,15 +110,8 @@ class WCSPHTVDRK3Step(IntegratorStep):
         \phi^{n+1} = \tfrac13 \phi^0 + \tfrac23 (\phi^{(2)} + \Delta t\, \dot\phi^{(2)}).
     """
 
-    def initialize(self, d_idx, d_x0, d_y0, d_z0, d_x, d_y, d_z, d_u0, d_v0, d_w0, d_u,
-                   d_v, d_w, d_rho0, d_rho):
-        d_x0[d_idx] = d_x[d_idx]
-        d_y0[d_idx] = d_y[d_idx]
-        d_z0[d_idx] = d_z[d_idx]
-        d_u0[d_idx] = d_u[d_idx]
-        d_v0[d_idx] = d_v[d_idx]
-        d_w0[d_idx] = d_w[d_idx]
-        d_rho0[d_idx] = d_rho[d_idx]
+    # (the state at the step's start, as WCSPHStep stores it)
+    initialize = WCSPHStep.initialize
 
     def stage1(self, d_idx, d_x0, d_y0, d_z0, d_x, d_y, d_z, d_u0, d_v0, d_w0, d_u, d_v,
                d_w, d_rho0, d_rho, d_au, d_av, d_aw, d_ax, d_ay, d_az, d_arho, dt):
@@ -153,33 +146,6 @@ class WCSPHTVDRK3Step(IntegratorStep):
         d_rho[d_idx] = a * d_rho0[d_idx] + b * (d_rho[d_idx] + dt * d_arho[d_idx])
 
 
-class WCSPHTVDRK3BoundaryStep(IntegratorStep):
-    r""":class:`WCSPHTVDRK3Step` for fixed solid particles under dynamic boundary
-    conditions (psph's): the density alone, by the same three stages.
-
-    .. math::
-
-        \rho^{(1)} = \rho^0 + \Delta t\, \dot\rho^0, \quad
-        \rho^{(2)} = \tfrac34 \rho^0 + \tfrac14 (\rho^{(1)} + \Delta t\, \dot\rho^{(1)}),
-        \quad
-        \rho^{n+1} = \tfrac13 \rho^0 + \tfrac23 (\rho^{(2)} + \Delta t\, \dot\rho^{(2)}).
-    """
-
-    def initialize(self, d_idx, d_rho0, d_rho):
-        d_rho0[d_idx] = d_rho[d_idx]
-
-    def stage1(self, d_idx, d_rho0, d_rho, d_arho, dt):
-        d_rho[d_idx] = d_rho0[d_idx] + dt * d_arho[d_idx]
-
-    def stage2(self, d_idx, d_rho0, d_rho, d_arho, dt):
-        d_rho[d_idx] = 0.75 * d_rho0[d_idx] + 0.25 * (d_rho[d_idx] + dt * d_arho[d_idx])
-
-    def stage3(self, d_idx, d_rho0, d_rho, d_arho, dt):
-        a = 1.0 / 3.0
-        b = 2.0 / 3.0
-        d_rho[d_idx] = a * d_rho0[d_idx] + b * (d_rho[d_idx] + dt * d_arho[d_idx])
-
-
 class WCSPHBoundaryStep(IntegratorStep):
     r"""For fixed solid particles under dynamic boundary conditions: density
     evolves by the continuity equation, positions do not move.
@@ -198,6 +164,33 @@ class WCSPHBoundaryStep(IntegratorStep):
 
     def stage2(self, d_idx, d_rho0, d_rho, d_arho, dt):
         d_rho[d_idx] = d_rho0[d_idx] + dt * d_arho[d_idx]
+
+
+class WCSPHTVDRK3BoundaryStep(IntegratorStep):
+    r""":class:`WCSPHTVDRK3Step` for fixed solid particles under dynamic boundary
+    conditions (psph's): the density alone, by the same three stages.
+
+    .. math::
+
+        \rho^{(1)} = \rho^0 + \Delta t\, \dot\rho^0, \quad
+        \rho^{(2)} = \tfrac34 \rho^0 + \tfrac14 (\rho^{(1)} + \Delta t\, \dot\rho^{(1)}),
+        \quad
+        \rho^{n+1} = \tfrac13 \rho^0 + \tfrac23 (\rho^{(2)} + \Delta t\, \dot\rho^{(2)}).
+    """
+
+    # (the density at the step's start, as WCSPHBoundaryStep stores it)
+    initialize = WCSPHBoundaryStep.initialize
+
+    def stage1(self, d_idx, d_rho0, d_rho, d_arho, dt):
+        d_rho[d_idx] = d_rho0[d_idx] + dt * d_arho[d_idx]
+
+    def stage2(self, d_idx, d_rho0, d_rho, d_arho, dt):
+        d_rho[d_idx] = 0.75 * d_rho0[d_idx] + 0.25 * (d_rho[d_idx] + dt * d_arho[d_idx])
+
+    def stage3(self, d_idx, d_rho0, d_rho, d_arho, dt):
+        a = 1.0 / 3.0
+        b = 2.0 / 3.0
+        d_rho[d_idx] = a * d_rho0[d_idx] + b * (d_rho[d_idx] + dt * d_arho[d_idx])
 
 
 class WCSPHClampedBoundaryStep(WCSPHBoundaryStep):
