@@ -389,8 +389,8 @@ def test_an_interpolator_over_one_ranks_part_of_a_run_warns(tmp_path_factory):
     assert len(got) == 2
 
 
-#: rank 0 interpolates over a two-rank run's arrays, rank 1 does not (it ends)
-ONE_RANK_CALLS = """
+#: an Interpolator over a run's arrays, distributed over the job's ranks
+DISTRIBUTED_INTERPOLATOR = """
     import numpy as np
     from psph.base.utils import get_particle_array
     from psph.parallel.communicator import get_communicator
@@ -403,6 +403,10 @@ ONE_RANK_CALLS = """
     pm = ParallelManager([fluid], dim=1, comm=comm)
     pm.distribute()
     interp = Interpolator([fluid], x=np.linspace(0.1, 0.9, 5))
+"""
+
+#: rank 0 interpolates over a two-rank run's arrays, rank 1 does not (it ends)
+ONE_RANK_CALLS = DISTRIBUTED_INTERPOLATOR + """
     if comm.rank == 0:
         interp.interpolate("p")
         print("not reached", flush=True)
@@ -426,21 +430,7 @@ def test_a_rank_that_does_not_interpolate_ends_the_job_not_a_hang(tmp_path):
 
 #: rank 0 interpolates in the run's loop, rank 1 goes on to the loop's next
 #: collective (PySPH's ``if rank == 0: interp.interpolate(...)``)
-ONE_RANK_CALLS_IN_THE_RUN = """
-    import sys, time
-    import numpy as np
-    from psph.base.utils import get_particle_array
-    from psph.parallel.communicator import get_communicator
-    from psph.parallel.manager import ParallelManager
-    from psph.tools.interpolator import Interpolator
-
-    comm = get_communicator()
-    x = np.linspace(0.0, 1.0, 40) if comm.rank == 0 else np.zeros(0)
-    fluid = get_particle_array(name="fluid", x=x, h=0.05, m=0.025, rho=1.0, p=x)
-    pm = ParallelManager([fluid], dim=1, comm=comm)
-    pm.distribute()
-    interp = Interpolator([fluid], x=np.linspace(0.1, 0.9, 5))
-    t0 = time.monotonic()
+ONE_RANK_CALLS_IN_THE_RUN = DISTRIBUTED_INTERPOLATOR + """
     for step in range(3):
         if comm.rank == 0 and step == 1:
             interp.interpolate("p")
