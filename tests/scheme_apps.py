@@ -1,13 +1,15 @@
 """Small applications built on the schemes, for serial/parallel tests.
 
 ``python tests/scheme_apps.py SCHEME -d DIR --max-steps N`` runs one (SCHEME
-is ``tvf``, ``aha``, ``edac``, ``edac_external``, ``iisph`` or ``wcsph``);
+is ``tvf``, ``aha``, ``edac``, ``edac_external``, ``iisph``, ``wcsph`` or
+``wcsph_rk3``);
 :func:`make_app` gives the Application to run in-process.
 
 The wall schemes run a channel periodic in x between two walls of 3 layers,
 driven by a body force along x and started with a velocity perturbation;
 IISPH runs a spinning drop; WCSPH (laminar viscosity, delta-SPH with the
-gradient correction) a column of water in a tank.
+gradient correction) a column of water in a tank, ``wcsph_rk3`` the same
+stepped by PySPH's TVDRK3Integrator (three evaluations a step).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ def make_scheme(name: str):
                           alpha=0.1, eps=0.5, **walls)
     if name == "iisph":
         return IISPHScheme(["fluid"], [], dim=2, rho0=1000.0)
-    if name == "wcsph":
+    if name in ("wcsph", "wcsph_rk3"):
         return WCSPHScheme(["fluid"], ["wall"], dim=2, rho0=1000.0, c0=20.0, h0=1.3 * 0.05,
                            hdx=1.3, gy=-9.81, nu=1e-3, delta_sph=True)
     raise ValueError(f"unknown scheme {name!r}")
@@ -58,18 +60,21 @@ class SchemeApp(Application):
         return make_scheme(self.scheme_name)
 
     def configure_scheme(self):
-        dt = {"iisph": 5e-4, "wcsph": 2e-4}.get(self.scheme_name, 1e-3)
-        self.scheme.configure_solver(dt=dt, tf=1.0, pfreq=1000000)
+        from psph.sph.integrator import TVDRK3Integrator
+
+        dt = {"iisph": 5e-4, "wcsph": 2e-4, "wcsph_rk3": 2e-4}.get(self.scheme_name, 1e-3)
+        extra = {"integrator_cls": TVDRK3Integrator} if self.scheme_name == "wcsph_rk3" else {}
+        self.scheme.configure_solver(dt=dt, tf=1.0, pfreq=1000000, **extra)
 
     def create_domain(self):
-        if self.scheme_name in ("iisph", "wcsph"):
+        if self.scheme_name in ("iisph", "wcsph", "wcsph_rk3"):
             return None
         return DomainManager(xmin=0.0, xmax=NX * DX, periodic_in_x=True)
 
     def create_particles(self):
         if self.scheme_name == "iisph":
             return self._drop()
-        if self.scheme_name == "wcsph":
+        if self.scheme_name in ("wcsph", "wcsph_rk3"):
             return self._tank()
         xs = (np.arange(NX) + 0.5) * DX
         xf, yf = (a.ravel() for a in np.meshgrid(xs, (np.arange(NY) + 0.5) * DX))
@@ -118,7 +123,7 @@ def make_app(name: str, **kw) -> SchemeApp:
     return app
 
 
-NAMES = ("tvf", "aha", "edac", "edac_external", "iisph", "wcsph")
+NAMES = ("tvf", "aha", "edac", "edac_external", "iisph", "wcsph", "wcsph_rk3")
 
 if __name__ == "__main__":
     argv = sys.argv[1:]

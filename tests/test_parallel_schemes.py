@@ -1,6 +1,7 @@
 """The schemes (TVF, Adami-Hu-Adams, EDAC with and without a transport
-velocity, IISPH, WCSPH with viscosity and delta-SPH) give on the ranks of
-this job what they give serially (tests/scheme_apps.py, 20 steps)."""
+velocity, IISPH, WCSPH with viscosity and delta-SPH, stepped by PEC and by
+TVDRK3) give on the ranks of this job what they give serially
+(tests/scheme_apps.py, 20 steps)."""
 
 import os
 
@@ -10,7 +11,7 @@ from test_parallel_solver import ROOT, compare_by_gid, on_root, run_serial, shar
 from psph.parallel.communicator import get_communicator
 from psph.solver import io
 
-SCHEMES = ["tvf", "aha", "edac", "edac_external", "iisph", "wcsph"]
+SCHEMES = ["tvf", "aha", "edac", "edac_external", "iisph", "wcsph", "wcsph_rk3"]
 
 
 @pytest.mark.mpi
