@@ -30,11 +30,18 @@ each alone; ``2 x alone / together`` is the speedup a perfectly split,
 overhead-free code could have on these cores then, and the speedup over
 it is the share of that which psph gets.
 
+``--ab-overlap`` adds, every cycle, a block of the same 2-rank run with its
+halo refreshes completed where they are posted
+(``AccelerationEval.overlap_refreshes = False``, the code before the
+overlap), next to the block with them overlapped (the default), the two in
+alternating order from cycle to cycle; each cycle's ratio of the two mean
+steps is a paired A/B of the overlap, its median over the cycles the figure.
+
 Usage::
 
     mpiexec is started by the script itself:
     python scripts/bench_parallel_interleaved.py [--dx 0.01] [--cycles 15] [--block 20]
-        [--bound] [--json FILE] [-- EXAMPLE OPTIONS, for example --wall dynamic]
+        [--bound] [--ab-overlap] [--json FILE] [-- EXAMPLE OPTIONS, e.g. --wall dynamic]
 
 (internally, ``--worker`` is each rank's entry point.)
 """
@@ -105,7 +112,7 @@ class StepClock:
 
 
 def worker(dx: float, cycles: int, block: int, out: str, extra: list[str],
-           bound: bool = False) -> None:
+           bound: bool = False, ab_overlap: bool = False) -> None:
     from psph.parallel.communicator import get_communicator
     world = get_communicator()
     if world.size != 2:
@@ -179,9 +186,16 @@ def worker(dx: float, cycles: int, block: int, out: str, extra: list[str],
         return times
 
     record: dict = {"parallel": [], "serial": [], "half_together": [], "half_alone": [],
-                    "rank": world.rank, "rebalances": None}
-    for _ in range(cycles):
-        record["parallel"].append(advance(parallel, parallel_clock))
+                    "rank": world.rank, "rebalances": None, "parallel_blocking": []}
+    ae = parallel.solver.integrator.acceleration_eval
+    for cycle in range(cycles):
+        if ab_overlap:
+            for overlap in ((True, False) if cycle % 2 else (False, True)):
+                ae.overlap_refreshes = overlap
+                times = advance(parallel, parallel_clock)
+                record["parallel" if overlap else "parallel_blocking"].append(times)
+        else:
+            record["parallel"].append(advance(parallel, parallel_clock))
         record["serial"].append(each_alone(serial, serial_clock))
         if half is not None:
             half_synced["on"] = True
@@ -213,6 +227,9 @@ def analyse(records: list[dict]) -> dict:
             alone = mean(mean(r["half_alone"][c]) for r in records)
             row["bound"] = 2.0 * alone / together
             row["share_of_bound"] = row["speedup"] / row["bound"]
+        if records[0].get("parallel_blocking"):
+            row["blocking"] = mean(mean(r["parallel_blocking"][c]) for r in records)
+            row["blocking_over_overlap"] = row["blocking"] / par
         cycles.append(row)
     speedups = sorted(c["speedup"] for c in cycles)
     n = len(speedups)
@@ -220,6 +237,11 @@ def analyse(records: list[dict]) -> dict:
     if "bound" in cycles[0]:
         res["bound"] = statistics.median(c["bound"] for c in cycles)
         res["share_of_bound"] = statistics.median(c["share_of_bound"] for c in cycles)
+    if "blocking" in cycles[0]:
+        ratios = sorted(c["blocking_over_overlap"] for c in cycles)
+        res["blocking_over_overlap"] = statistics.median(ratios)
+        res["blocking_over_overlap_quartiles"] = [ratios[n // 4], ratios[(3 * n) // 4]]
+        res["blocking_ms"] = 1e3 * statistics.median(c["blocking"] for c in cycles)
     return {**res, "cycles": cycles, "speedup": statistics.median(speedups),
             "speedup_quartiles": [speedups[n // 4], speedups[(3 * n) // 4]],
             "speedup_range": [speedups[0], speedups[-1]],
@@ -236,6 +258,9 @@ def main() -> None:
     parser.add_argument("--block", type=int, default=20, help="steps per block")
     parser.add_argument("--bound", action="store_true",
                         help="also a half-size serial pair (the machine's bound) each cycle")
+    parser.add_argument("--ab-overlap", action="store_true",
+                        help="also a block of the 2-rank run without the overlapped halo "
+                             "refreshes each cycle (a paired A/B of the overlap)")
     parser.add_argument("--json", help="write the cycles here")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
@@ -243,13 +268,14 @@ def main() -> None:
     if not args.dx > 0 or args.cycles < 2 or args.block < 3:
         parser.error("--dx must be > 0, --cycles >= 2, --block >= 3")
     if args.worker:
-        worker(args.dx, args.cycles, args.block, args.out, extra, args.bound)
+        worker(args.dx, args.cycles, args.block, args.out, extra, args.bound, args.ab_overlap)
         return
     from psph.parallel.launcher import mpiexec_command
     out = tempfile.mkdtemp(prefix="psph-interleaved-")
     cmd = [*mpiexec_command(2), sys.executable, os.path.abspath(__file__), "--worker",
            "--dx", repr(args.dx), "--cycles", str(args.cycles), "--block", str(args.block),
-           "--out", out, *(["--bound"] if args.bound else []), "--", *extra]
+           "--out", out, *(["--bound"] if args.bound else []),
+           *(["--ab-overlap"] if args.ab_overlap else []), "--", *extra]
     try:
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
         records = []
@@ -275,6 +301,11 @@ def main() -> None:
         print(f"the machine's bound (a half-size serial pair, 2 x alone / together): "
               f"{res['bound']:.3f}; the speedup over the bound, per cycle: median "
               f"{res['share_of_bound']:.3f}")
+    if "blocking_over_overlap" in res:
+        q = res["blocking_over_overlap_quartiles"]
+        print(f"the refreshes completed where posted (no overlap): "
+              f"{res['blocking_ms']:.3f} ms/step; over the overlapped step, per cycle: "
+              f"median {res['blocking_over_overlap']:.4f} (quartiles {q[0]:.4f}-{q[1]:.4f})")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"dx": args.dx, "block": args.block, "extra": extra, **res,

@@ -170,6 +170,9 @@ class CythonWriter:
                                        for sl in self.pairwise_loops(ps)})
         for arr in self.pairwise_arrays:
             self.ptr_types[f"pc_{arr}"] = "long"
+        #: passes whose two parts the Runner also has apart (``pass_<i>_pairs``,
+        #: ``pass_<i>_rest``): where a refresh completes between them
+        self.split_passes = {b for b, split in plan.overlaps.values() if split}
 
     def fields(self) -> dict[str, str]:
         """Every Runner field a neighbour function may read -> its parameter
@@ -383,28 +386,23 @@ class CythonWriter:
             return out
         pairwise = self.pairwise_loops(ps)
         if pairwise:
-            for d in sorted({sl.source for sl in pairwise}):
-                out += [f"        if self.n_{d} != self.nr_{d} and self.pc_{d} == NULL:",
-                        f"            raise RuntimeError('{ps.label.replace(chr(39), '')}: the "
-                        "array has copies that the neighbour search has not binned (call "
-                        "bind_nnps after update)')"]
-            if self.openmp:
-                out += self.banded_pairwise_body(ps, pairwise)
-            else:
-                out.append("        with nogil:")
-                for sl in pairwise:
-                    out += self.pairwise_calls(ps, sl, "0", self.slabs(), "            ")
-            if self.per_particle_loops(ps):
-                _, args, _ = self.neighbour_function(ps)
-                call = f"_nb_{ps.index}(d_idx, t, dt, {', '.join(args)})"
-                if self.cell_walk(ps):
-                    out = out[:4] + self.cell_walk_declarations() + out[4:]
-                    out += self.cell_walk_loop(ps, args, "            ")
-                elif self.openmp:
-                    out += [self.loop_header("n"), f"            {call}"]
-                else:
-                    out += ["    " + self.loop_header("n"), f"                {call}"]
-            return out + [""]
+            pairs, rest = self.pairwise_pass_parts(ps)
+            if self.per_particle_loops(ps) and self.cell_walk(ps):
+                out += self.cell_walk_declarations()
+            out += pairs
+            if rest and not self.openmp:
+                rest = rest[1:]  # (inside the pairwise part's nogil block)
+            out += rest + [""]
+            if ps.index in self.split_passes:
+                # the two parts apart (a halo refresh completes in between:
+                # psph.codegen.plan.overlap_schedule)
+                for part, body in (("pairs", pairs), ("rest", self.pairwise_pass_parts(ps)[1])):
+                    out += [out[0].replace(f"def {ps.name}(", f"def {ps.name}_{part}("),
+                            f'        """{ps.label} ({part})"""'] + out[2:4]
+                    if part == "rest" and self.cell_walk(ps):
+                        out += self.cell_walk_declarations()
+                    out += body + [""]
+            return out
         _, args, _ = self.neighbour_function(ps)
         if ps.has_loop_all:
             return out + self.loop_all_pass_body(ps, args)
@@ -419,6 +417,36 @@ class CythonWriter:
                     f"                {call}"]
         out.append("")
         return out
+
+    def pairwise_pass_parts(self, ps: Pass) -> tuple[list[str], list[str]]:
+        """The body of a neighbour pass with pairwise loops, in its two
+        parts: the pairwise loops, then the per-particle ones (empty when it
+        has none), each under its own ``with nogil:`` in a serial module."""
+        pairwise = self.pairwise_loops(ps)
+        pairs: list[str] = []
+        for d in sorted({sl.source for sl in pairwise}):
+            pairs += [f"        if self.n_{d} != self.nr_{d} and self.pc_{d} == NULL:",
+                      f"            raise RuntimeError('{ps.label.replace(chr(39), '')}: the "
+                      "array has copies that the neighbour search has not binned (call "
+                      "bind_nnps after update)')"]
+        if self.openmp:
+            pairs += self.banded_pairwise_body(ps, pairwise)
+        else:
+            pairs.append("        with nogil:")
+            for sl in pairwise:
+                pairs += self.pairwise_calls(ps, sl, "0", self.slabs(), "            ")
+        rest: list[str] = []
+        if self.per_particle_loops(ps):
+            _, args, _ = self.neighbour_function(ps)
+            call = f"_nb_{ps.index}(d_idx, t, dt, {', '.join(args)})"
+            if self.cell_walk(ps):
+                rest += ["        with nogil:"] + self.cell_walk_loop(ps, args, "            ")
+            elif self.openmp:
+                rest += [self.loop_header("n"), f"            {call}"]
+            else:
+                rest += ["        with nogil:", "    " + self.loop_header("n"),
+                         f"                {call}"]
+        return pairs, rest
 
     def cell_walk(self, ps: Pass) -> bool:
         """Whether the per-particle source loops of neighbour pass ``ps`` take

@@ -231,6 +231,13 @@ class ModulePlan:
     #: several MPI ranks, with periodic ghosts or OpenMP (see
     #: :meth:`_Builder.warn_neighbour_writes`)
     neighbour_writes: list[str] = field(default_factory=list)
+    #: pass index of a refresh (a key of :attr:`refreshes`) -> ``(b, split)``:
+    #: the refresh may be posted after that pass and completed only before
+    #: pass ``b`` runs (``split`` False) or, with ``split``, between pass
+    #: ``b``'s pairwise loops and its per-particle ones, the passes in
+    #: between neither reading nor writing what it carries (see
+    #: :func:`overlap_schedule`)
+    overlaps: dict[int, tuple[int, bool]] = field(default_factory=dict)
 
     def describe(self) -> str:
         """A human-readable summary of the loops (for ``--print-plan`` style use)."""
@@ -965,6 +972,12 @@ def _plain(group: Group) -> bool:
                 or group.post is not None or group.update_nnps or group.has_subgroups)
 
 
+def is_plain(gp: GroupPlan) -> bool:
+    """Whether a group's passes run once, in order, with nothing in between
+    them or before the next group's (:func:`_plain`, no reducers)."""
+    return _plain(gp.group) and not gp.reducers and not gp.children
+
+
 def _coalesce_refreshes(groups: Sequence[GroupPlan],
                         out: dict[int, dict[str, set[str]]]) -> None:
     """Move each refresh (in place) to the next one when nothing in between
@@ -1000,6 +1013,68 @@ def _coalesce_refreshes(groups: Sequence[GroupPlan],
         for arr, props in carried.items():
             later.setdefault(arr, set()).update(props)
         del out[order[a][0].index]
+
+
+def _touches(p: Pass, carried: Mapping[str, set[str]]) -> bool:
+    """Whether pass ``p`` reads one of the ``carried`` properties (array ->
+    names) from source particles or on the copies, or writes one of them."""
+    reads = {arr: set(props) for arr, props in p.source_reads.items()}
+    reads.setdefault(p.dest, set()).update(p.copy_reads)
+    return any(props & reads.get(arr, set()) or (arr == p.dest and props & p.writes)
+               for arr, props in carried.items())
+
+
+def splits_at_pairs(p: Pass) -> bool:
+    """Whether neighbour pass ``p`` runs in two parts that the generated
+    module also has apart: its pairwise loops (``pass_<i>_pairs``, which
+    read and write its own array only), then its per-particle loops
+    (``pass_<i>_rest``), the order in which ``pass_<i>`` runs them."""
+    return (p.kind == "neighbours" and not p.has_loop_all
+            and any(sl.symmetric for sl in p.sources)
+            and any(not sl.symmetric for sl in p.sources))
+
+
+def overlap_schedule(groups: Sequence[GroupPlan], refreshes: Mapping[int, Mapping[str, Any]]
+                     ) -> dict[int, tuple[int, bool]]:
+    """Where each refresh may be completed, when that is later than where it
+    is posted (:attr:`ModulePlan.overlaps`): the halo exchange then travels
+    while the passes in between run.
+
+    After the pass that posts a refresh the passes are walked in run order
+    while every group is plain (:func:`_plain`, without reducers: nothing
+    runs between their passes). The first pass that reads one of the
+    properties the refresh carries from source particles or on the copies,
+    or writes one of them, is where it must be complete; if that pass's
+    pairwise loops are over an array the refresh does not carry
+    (:func:`splits_at_pairs`), they run first. A group that is not plain
+    also ends the walk (the refresh completes before it). The passes in
+    between neither read what the refresh writes (the copies' values) nor
+    write what it sends, and each particle's sums keep their order (the
+    pairwise loops come first in the whole pass too): the results are those
+    of the refresh made where it is posted, bit for bit. Refreshes with
+    nothing to overlap are left out; so are groups of groups."""
+    order = [(p, gp) for gp in groups if not gp.children for p in gp.passes]
+    if len(order) != sum(1 for gp in groups for _ in gp.passes):
+        return {}
+    plain = [_plain(gp.group) and not gp.reducers for _, gp in order]
+    out: dict[int, tuple[int, bool]] = {}
+    for k, (p, _) in enumerate(order):
+        carried = {arr: set(props) for arr, props in refreshes.get(p.index, {}).items()}
+        if not carried or not plain[k]:
+            continue
+        for j in range(k + 1, len(order)):
+            q = order[j][0]
+            if not plain[j]:
+                if j > k + 1:
+                    out[p.index] = (q.index, False)
+                break
+            if _touches(q, carried):
+                if splits_at_pairs(q) and q.dest not in carried:
+                    out[p.index] = (q.index, True)
+                elif j > k + 1:
+                    out[p.index] = (q.index, False)
+                break
+    return out
 
 
 def _copy_properties(passes: Sequence[Pass], arrays: Mapping[str, ParticleArray]
@@ -1141,12 +1216,14 @@ def build_plan(particles: Sequence[ParticleArray], groups: Sequence[Group], kern
     kernel_functions = b.translate_kernel()
     gplans = [b.group_plan(i, g) for i, g in enumerate(groups)]
     stage_passes = b.stage_plan(steppers or {}, stages)
+    refreshes = refresh_schedule(gplans)
     return ModulePlan(dim=dim, kernel=kernel, array_names=list(b.arrays), props=b.props,
                       constants=b.constants, objects=b.objects, structs=b.structs,
                       functions=b.functions, kernel_functions=kernel_functions,
                       passes=b.passes, helper_functions=b.helper_functions, groups=gplans,
                       stages=stage_passes,
-                      source_arrays=b.source_arrays, refreshes=refresh_schedule(gplans),
+                      source_arrays=b.source_arrays, refreshes=refreshes,
+                      overlaps=overlap_schedule(gplans, refreshes),
                       copy_properties=_copy_properties(b.passes, b.arrays),
                       written=_written(b.passes, b.arrays),
                       stale_at_update=stale_at_update(gplans, stage_passes, b.objects),

@@ -180,6 +180,19 @@ class SerialCommunicator(_Timed):
                              f"expecting {rc[0]}")
         recvbuf[rd[0]:rd[0] + rc[0]] = sendbuf[sd[0]:sd[0] + sc[0]]
 
+    def ialltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
+                         recvbuf: np.ndarray, recv_layout: ByteLayout) -> Any:
+        """:meth:`alltoallv_bytes`, done at once (nothing to wait for)."""
+        self.alltoallv_bytes(sendbuf, send_layout, recvbuf, recv_layout)
+        return None
+
+    def test_exchange(self, request: Any) -> bool:
+        """True: a serial exchange is complete when posted."""
+        return True
+
+    def wait_exchange(self, request: Any) -> None:
+        """Nothing to wait for."""
+
     def gatherv_flat(self, sendbuf: np.ndarray, root: int = 0,
                      max_bytes: int = GATHER_PIECE_BYTES) -> tuple[np.ndarray, np.ndarray]:
         """Return a copy of ``sendbuf`` and its length."""
@@ -415,11 +428,60 @@ class MPICommunicator(_Timed):
         self.bytes_sent += sum(send_layout[0]) - send_layout[0][self.rank]
         self._toc(t0)
 
+    def ialltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
+                         recvbuf: np.ndarray, recv_layout: ByteLayout) -> Any:
+        """:meth:`alltoallv_bytes` posted, not waited for (``MPI_Ialltoallv``):
+        the exchange travels while this rank works on; :meth:`wait_exchange`
+        completes it (until then neither buffer may be touched). Collective:
+        every rank posts it, and waits for it, in the same order among its
+        other collectives. Returns the request."""
+        t0 = self._tic()
+        args, types = self._byte_arguments(sendbuf, send_layout, recvbuf, recv_layout)
+        try:
+            request = self.mpi_comm.Ialltoallv(*args)
+        except BaseException:
+            for kind in types:
+                kind.Free()
+            raise
+        self.bytes_sent += sum(send_layout[0]) - send_layout[0][self.rank]
+        self._toc(t0)
+        return (request, types)
+
+    def test_exchange(self, request: Any) -> bool:
+        """Whether a posted exchange (:meth:`ialltoallv_bytes`) is complete
+        (``MPI_Test``, which also lets MPI move it on); local, not counted
+        among the collectives."""
+        return bool(request[0].Test())
+
+    def wait_exchange(self, request: Any) -> None:
+        """Complete a posted exchange (:meth:`ialltoallv_bytes`): a wait for
+        the other ranks, timed and watched as a collective."""
+        t0 = self._tic()
+        try:
+            request[0].Wait()
+        finally:
+            for kind in request[1]:
+                kind.Free()
+            request[1].clear()
+        self._toc(t0)
+
     def _alltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
                          recvbuf: np.ndarray, recv_layout: ByteLayout) -> None:
         """``Alltoallv`` of bytes, counted in bytes while the counts fit a C
         int, else in a larger unit on either side (:func:`byte_layout_unit`),
         so totals beyond 2**31 bytes pass on MPI-3 libraries too."""
+        args, types = self._byte_arguments(sendbuf, send_layout, recvbuf, recv_layout)
+        try:
+            self.mpi_comm.Alltoallv(*args)
+        finally:
+            for kind in types:
+                kind.Free()
+
+    def _byte_arguments(self, sendbuf: np.ndarray, send_layout: ByteLayout,
+                        recvbuf: np.ndarray, recv_layout: ByteLayout
+                        ) -> tuple[list[Any], list[Any]]:
+        """The buffer arguments of an ``Alltoallv`` of bytes (see
+        :meth:`_alltoallv_bytes`) and the datatypes made for them (to free)."""
         args = []
         types = []
         for buf, (counts, displs) in ((sendbuf, send_layout), (recvbuf, recv_layout)):
@@ -431,11 +493,7 @@ class MPICommunicator(_Timed):
             types.append(kind)
             args.append([buf, ([c // unit for c in counts], [d // unit for d in displs]),
                          kind])
-        try:
-            self.mpi_comm.Alltoallv(*args)
-        finally:
-            for kind in types:
-                kind.Free()
+        return args, types
 
     def gatherv_flat(self, sendbuf: np.ndarray, root: int = 0,
                      max_bytes: int = GATHER_PIECE_BYTES
@@ -533,6 +591,13 @@ class Communicator(Protocol):
 
     def alltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
                         recvbuf: np.ndarray, recv_layout: ByteLayout) -> None: ...
+
+    def ialltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
+                         recvbuf: np.ndarray, recv_layout: ByteLayout) -> Any: ...
+
+    def test_exchange(self, request: Any) -> bool: ...
+
+    def wait_exchange(self, request: Any) -> None: ...
 
     def gatherv_flat(self, sendbuf: np.ndarray, root: int = 0,
                      max_bytes: int = GATHER_PIECE_BYTES

@@ -278,6 +278,19 @@ class HaloExchange:
         plan.unpack()
         return plan.n_sent
 
+    def post_refresh_many(self, items: Sequence[tuple[ParticleArray, Sequence[str]]]
+                          ) -> "PostedRefresh":
+        """:meth:`refresh_many` posted: the values are packed now and travel
+        while this rank works on; the copies get them at the returned
+        refresh's :meth:`PostedRefresh.wait`. Collective, as
+        :meth:`refresh_many`; until the wait no exchange of this plan's may
+        be made and the arrays may not be resized."""
+        plan = self._current_plan(items, 0)
+        sendbuf = plan.pack()
+        request = self.comm.ialltoallv_bytes(sendbuf, plan.send_layout, plan.recvbuf,
+                                             plan.recv_layout)
+        return PostedRefresh(self.comm, plan, request)
+
     def refresh_with_flags(self, items: Sequence[tuple[ParticleArray, Sequence[str]]],
                            flags: np.ndarray, send: bool = True
                            ) -> tuple[np.ndarray, RefreshPlan]:
@@ -348,3 +361,32 @@ class HaloExchange:
             plan = RefreshPlan(entries, self.comm.size, self.dim, header_bytes)
             self._plans[key] = plan
         return plan
+
+
+class PostedRefresh:
+    """A halo refresh under way (:meth:`HaloExchange.post_refresh_many`)."""
+
+    def __init__(self, comm: Communicator, plan: RefreshPlan, request: Any) -> None:
+        self.comm, self.plan, self.request = comm, plan, request
+        #: whether the exchange was seen complete before the wait (by :meth:`test`)
+        self.arrived = False
+
+    @property
+    def n_sent(self) -> int:
+        """Particles this rank sent (summed over arrays)."""
+        return self.plan.n_sent
+
+    def test(self) -> bool:
+        """Whether the exchange is complete (and a chance for MPI to move it
+        on); local."""
+        if not self.arrived:
+            self.arrived = self.comm.test_exchange(self.request)
+        return self.arrived
+
+    def wait(self, unpack: bool = True) -> None:
+        """Complete the exchange (collective) and, with ``unpack``, write the
+        values into the copies' slots (without: a refresh abandoned, whose
+        copies are out of date anyway)."""
+        self.comm.wait_exchange(self.request)
+        if unpack:
+            self.plan.unpack()

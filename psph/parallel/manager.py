@@ -671,6 +671,26 @@ class ParallelManager:
         self.halo.refresh_many(items)
         self.timers["refresh"] += time.perf_counter() - t0
 
+    def post_refresh_all(self, props: Mapping[str, Sequence[str]]) -> Any:
+        """:meth:`refresh_all` posted, completed by the returned object's
+        ``wait()`` (:class:`psph.parallel.halo.PostedRefresh`; None when there
+        is nothing to refresh): the exchange travels while this rank runs
+        passes that neither read nor write what it carries (the plan's
+        :attr:`~psph.codegen.plan.ModulePlan.overlaps`). Collective."""
+        arrays = self.arrays
+        unknown = [n for n in props if n not in arrays]
+        if unknown:
+            raise KeyError(f"ParallelManager: no particle array named {unknown[0]!r} "
+                           f"(have {sorted(arrays)})")
+        order = self.names or sorted(props)
+        items = [(arrays[n], props[n]) for n in order if n in props and props[n]]
+        if not items:
+            return None
+        t0 = time.perf_counter()
+        posted = self.halo.post_refresh_many(items)
+        self.timers["refresh"] += time.perf_counter() - t0
+        return _TimedRefresh(posted, self.timers)
+
     def refresh_written(self, written: Mapping[str, Sequence[str]]) -> None:
         """Send to the halo copies the properties that code the plan does not
         see has just written on this rank's own particles (array name ->
@@ -741,3 +761,18 @@ class ParallelManager:
             "timers": dict(self.timers),
         }
 
+
+
+class _TimedRefresh:
+    """A posted refresh whose wait counts in the manager's refresh timer."""
+
+    def __init__(self, posted: Any, timers: dict[str, float]) -> None:
+        self.posted, self.timers = posted, timers
+
+    def test(self) -> bool:
+        return bool(self.posted.test())
+
+    def wait(self, unpack: bool = True) -> None:
+        t0 = time.perf_counter()
+        self.posted.wait(unpack)
+        self.timers["refresh"] += time.perf_counter() - t0

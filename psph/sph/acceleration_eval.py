@@ -35,7 +35,7 @@ from ..base.particle_array import ParticleArray
 from ..base.protocols import HaloRefresher, Kernel, NeighbourSearch
 from ..codegen.compiler import BuildInfo, compile_source
 from ..codegen.cython_writer import write_cython
-from ..codegen.plan import GroupPlan, ModulePlan, build_plan
+from ..codegen.plan import GroupPlan, ModulePlan, build_plan, is_plain
 from . import cost_model
 from .equation import Equation, Group, flatten_groups
 
@@ -105,6 +105,12 @@ class AccelerationEval:
         round-off: the sums come in a different order.
     """
 
+    #: post the refreshes the plan can overlap (:attr:`ModulePlan.overlaps`)
+    #: and complete them where it says, with a halo that can
+    #: (``post_refresh_all``); False completes every refresh where it is
+    #: posted, as before (the same results, bit for bit: for measurements)
+    overlap_refreshes: bool = True
+
     def __init__(self, particles: Sequence[ParticleArray],
                  equations: Sequence[Equation | Group], kernel: Kernel,
                  dim: int | None = None,
@@ -148,8 +154,12 @@ class AccelerationEval:
         # (for the runner they were taken from: a stand-in runner, as the
         # profiler's, gets its own).
         self._calls_runner: Any = None
-        self._calls: dict[Any, list[tuple[Any, str, Any]]] = {}
+        self._calls: dict[Any, list[tuple[Any, str, Any, bool, Any]]] = {}
         self._py_inits: dict[int, list[Any]] = {}
+        #: the refresh posted and not yet completed (see :meth:`_post_refresh`)
+        self._pending: Any = None
+        #: whether each group plan (by id) is plain (:func:`is_plain`)
+        self._plain: dict[int, bool] = {}
         if build:
             self.build(compile_hook)
 
@@ -260,12 +270,24 @@ class AccelerationEval:
         self.runner.set_params(self.plan.objects)
         self._params_set = True
         self.bind()
+        if self._pending is not None:
+            # left by an evaluation that raised part-way: its copies are
+            # refreshed anew, so only the exchange is completed
+            pending, self._pending = self._pending, None
+            pending.wait(unpack=False)
         self.update_nnps()
         for gp in self.plan.groups:
             self._run_group(gp, t, dt)
+        self._finish_refresh()
 
     def _run_group(self, gp: GroupPlan, t: float, dt: float) -> None:
         g = gp.group
+        if self._pending is not None:
+            plain = self._plain.get(id(gp))
+            if plain is None:
+                plain = self._plain[id(gp)] = is_plain(gp)
+            if not plain:
+                self._finish_refresh()  # (before its condition, pre() or reduce())
         if g.condition is not None and not self._on_every_rank(
                 bool(g.condition(t, dt)), g.all_equations, _CONDITION_NOT_EVERYWHERE):
             return
@@ -289,12 +311,28 @@ class AccelerationEval:
         calls = self._pass_calls(id(gp), gp.passes)
         seconds = self.pass_seconds
         for it in range(max(1, g.max_iterations)):
-            for run, dest, todo in calls:
+            for run, dest, todo, post, parts in calls:
                 start = perf_counter()
-                run(t, dt)
+                if parts is None or self._pending is None:
+                    run(t, dt)
+                elif parts is True:  # the posted refresh completes before this pass
+                    self._finish_refresh()
+                    start = perf_counter()
+                    run(t, dt)
+                else:  # ... between its pairwise loops and the rest
+                    parts[0](t, dt)
+                    seconds[dest] += perf_counter() - start
+                    self._finish_refresh()
+                    start = perf_counter()
+                    parts[1](t, dt)
                 seconds[dest] += perf_counter() - start
+                if self._pending is not None:
+                    self._pending.test()  # (MPI moves an exchange on only in its calls)
                 if todo:
-                    self._refresh_props(todo)
+                    if post:
+                        self._post_refresh(todo)
+                    else:
+                        self._refresh_props(todo)
             for idx in gp.reducers:
                 eq = self.plan.objects[idx]
                 eq.reduce(self.arrays[eq.dest], t, dt)
@@ -344,16 +382,34 @@ class AccelerationEval:
                     self._converged(equations, it):
                 break
 
-    def _pass_calls(self, key: Any, passes: Sequence[Any]) -> list[tuple[Any, str, Any]]:
-        """``(runner method, destination, refreshes after it)`` of each pass."""
+    def _pass_calls(self, key: Any, passes: Sequence[Any]
+                    ) -> list[tuple[Any, str, Any, bool, Any]]:
+        """``(runner method, destination, refreshes after it, whether they
+        are posted, completion)`` of each pass. The completion is None, or
+        where a posted refresh completes: True before the pass, or the
+        pass's two parts (pairwise loops, the rest) to complete it between
+        (:attr:`ModulePlan.overlaps`)."""
         runner = self.runner
         if runner is not self._calls_runner:
             self._calls_runner, self._calls = runner, {}
-        calls = self._calls.get(key)
+        overlap = self.overlap_refreshes and \
+            callable(getattr(self.halo, "post_refresh_all", None))
+        calls = self._calls.get((key, overlap))
         if calls is None:
-            calls = self._calls[key] = [
-                (_named_call(getattr(runner, p.name), self._describe(p)), p.dest,
-                 self.plan.refreshes.get(p.index)) for p in passes]
+            waits = dict(self.plan.overlaps.values()) if overlap else {}
+            calls = self._calls[(key, overlap)] = []
+            for p in passes:
+                parts: Any = None
+                if p.index in waits:
+                    parts = True
+                    if waits[p.index]:
+                        label = self._describe(p)
+                        parts = tuple(_named_call(getattr(runner, f"{p.name}_{part}"),
+                                                  f"{label} {part}")
+                                      for part in ("pairs", "rest"))
+                calls.append((_named_call(getattr(runner, p.name), self._describe(p)),
+                              p.dest, self.plan.refreshes.get(p.index),
+                              overlap and p.index in self.plan.overlaps, parts))
         return calls
 
     def _describe(self, p: Any) -> str:
@@ -365,6 +421,21 @@ class AccelerationEval:
             if name not in names:
                 names.append(name)
         return f"psph {p.name} ({p.label}: {', '.join(names) or 'no equation'})"
+
+    def _post_refresh(self, todo: Mapping[str, Sequence[str]]) -> None:
+        """Post the refresh of ``{array: props}`` (the halo's
+        ``post_refresh_all``): :meth:`_finish_refresh` completes it where the
+        plan says, after passes that neither read nor write what it carries."""
+        self._finish_refresh()
+        assert self.halo is not None
+        self._pending = self.halo.post_refresh_all(todo)  # type: ignore[attr-defined]
+
+    def _finish_refresh(self) -> None:
+        """Complete the posted refresh, if any: its values into the copies."""
+        pending = self._pending
+        if pending is not None:
+            self._pending = None
+            pending.wait()
 
     def _refresh_props(self, todo: Mapping[str, Sequence[str]]) -> None:
         """Refresh ``{array: props}`` on the copies (planned after a pass)."""
@@ -392,9 +463,10 @@ class AccelerationEval:
         if not self._params_set:
             self.runner.set_params(self.plan.objects)
             self._params_set = True
+        self._finish_refresh()
         self.bind()
         seconds = self.pass_seconds
-        for run, dest, _ in self._pass_calls(stage, self.plan.stages.get(stage, [])):
+        for run, dest, _, _, _ in self._pass_calls(stage, self.plan.stages.get(stage, [])):
             start = perf_counter()
             run(t, dt)
             seconds[dest] += perf_counter() - start
