@@ -327,3 +327,31 @@ def test_the_module_declares_no_typed_memoryview(openmp):
     declared = [line for line in src.splitlines()
                 if line.lstrip().startswith("cdef") and re.search(r"\[\s*:", line)]
     assert declared == []
+
+
+@pytest.mark.parametrize("openmp", [False, True])
+def test_a_pass_where_a_refresh_completes_has_its_two_parts_apart(openmp):
+    """The pass whose pairwise loops run before a posted refresh completes
+    (the plan's overlaps) is also written as ``pass_<i>_pairs`` and
+    ``pass_<i>_rest``: the same calls as the whole pass, in its order."""
+    from test_plan import _overlap_plan
+
+    plan, passes = _overlap_plan()
+    (split, parts), = plan.overlaps.values()
+    assert parts
+    src = write_cython(plan, openmp=openmp)
+
+    def body(name):
+        start = src.index(f"    def {name}(self, double t, double dt):")
+        end = src.find("\n    def ", start + 1)
+        lines = src[start:end].splitlines()[2:]  # (after the def and its docstring)
+        return [ln.strip() for ln in lines if ln.strip() and not ln.strip().startswith(
+            ("cdef long", "with nogil:"))]
+
+    whole, pairs, rest = (body(f"pass_{split}{part}") for part in ("", "_pairs", "_rest"))
+    assert pairs and rest
+    assert whole == pairs + rest
+    assert any("_sym" in ln for ln in pairs) and not any("_nb_" in ln for ln in pairs)
+    assert any("_nb_" in ln for ln in rest) and not any("_sym" in ln for ln in rest)
+    # only that pass is split
+    assert src.count("_pairs(self, double t, double dt)") == 1

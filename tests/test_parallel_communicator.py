@@ -185,6 +185,45 @@ def test_exchanges_beyond_the_c_int_limit_count_in_larger_units(monkeypatch):
     assert_all_ranks(comm, problems, "large counts")
 
 
+@pytest.mark.mpi
+@pytest.mark.parametrize("limit", [None, 100])
+def test_a_posted_byte_exchange_delivers_what_the_blocking_one_does(monkeypatch, limit):
+    """``ialltoallv_bytes`` then ``wait_exchange`` (the overlapped halo
+    refresh) gives the bytes ``alltoallv_bytes`` gives: blocks of every size
+    to every rank, none to some, this rank's own block; blocks above the
+    count limit (``limit``) are exchanged at once. ``test_exchange`` says
+    True once it is complete."""
+    from psph.parallel import communicator as cm
+
+    comm = get_communicator()
+    if limit is not None:
+        monkeypatch.setattr(cm, "MAX_MPI_COUNT", limit)
+    P, r = comm.size, comm.rank
+    # rank r sends 7 (r + q) bytes to rank q, none to rank (r + 1) % P
+    def count(p, q):
+        return 0 if q == (p + 1) % P and P > 1 else 7 * (p + q) + 5
+    sc = [count(r, q) for q in range(P)]
+    rc = [count(p, r) for p in range(P)]
+    sd = [sum(sc[:q]) for q in range(P)]
+    rd = [sum(rc[:p]) for p in range(P)]
+    send = np.concatenate([np.full(c, (31 * r + q) % 251, dtype=np.uint8)
+                           for q, c in enumerate(sc)])
+    want = np.empty(sum(rc), dtype=np.uint8)
+    comm.alltoallv_bytes(send, (sc, sd), want, (rc, rd))
+    got = np.full(sum(rc), 255, dtype=np.uint8)
+    request = comm.ialltoallv_bytes(send, (sc, sd), got, (rc, rd))
+    comm.barrier()  # (every rank has posted)
+    comm.wait_exchange(request)
+    problems = [] if np.array_equal(got, want) else [f"rank {r} got other bytes"]
+    if not comm.test_exchange(request):
+        problems.append("test_exchange after the wait")
+    expect = np.concatenate([np.full(c, (31 * p + r) % 251, dtype=np.uint8)
+                             for p, c in enumerate(rc)])
+    if not np.array_equal(want, expect):
+        problems.append("alltoallv_bytes")
+    assert_all_ranks(comm, problems, "posted byte exchange")
+
+
 def test_a_layout_no_unit_brings_under_the_limit_is_an_overflow_error(monkeypatch):
     from psph.parallel import communicator as cm
 

@@ -348,7 +348,11 @@ def test_halo_exchanges_per_step(wall, refreshes):
     ae = solver.integrator.acceleration_eval
     calls, evaluations = [], []
     refresh_all, compute = pm.refresh_all, ae.compute
+    post_refresh_all = pm.post_refresh_all
     pm.refresh_all = lambda props: (calls.append(sorted(props)), refresh_all(props))
+    # (the walls' refresh is posted and completed later: see below)
+    pm.post_refresh_all = lambda props: (calls.append(sorted(props)),
+                                         post_refresh_all(props))[1]
     ae.compute = lambda t, dt: (evaluations.append(t), compute(t, dt))
     solver.max_steps = solver.iteration + 3
     solver.solve()
@@ -356,6 +360,146 @@ def test_halo_exchanges_per_step(wall, refreshes):
                      len(calls) == len(evaluations) * refreshes else
                      [f"{len(calls)} refreshes in {len(evaluations)} evaluations, planned "
                       f"{ae.plan.refreshes}"])
+
+
+class _RecordingRunner:
+    """Stands in for the compiled Runner and records the calls of its
+    methods named in ``names`` into ``events``."""
+
+    def __init__(self, runner, names, events):
+        self._runner, self._names, self._events = runner, set(names), events
+
+    def __getattr__(self, name):
+        method = getattr(self._runner, name)
+        if name not in self._names:
+            return method
+
+        def recorded(*args):
+            self._events.append(name)
+            return method(*args)
+        return recorded
+
+
+def _recorded(call, name, events):
+    def recorded(*args):
+        events.append(name)
+        return call(*args)
+    return recorded
+
+
+def _adami_run(base, overlap, events=None, steps=12):
+    """The dam break with Adami walls on the ranks, its cut fixed by the cost
+    model (--deterministic), the walls' refresh overlapped or not; with
+    ``events``, the posts and waits of refreshes and the passes of the
+    evaluation in order. Returns each local particle's values by gid."""
+    comm = get_communicator()
+    app = dam_break_app()(fname="dam_break")
+    app.setup(["-q", "--no-plot", "-d", os.path.join(base, f"adami-{overlap}"), "--dx",
+               "0.04", "--max-steps", str(steps), "--disable-output", "--deterministic"])
+    ae = app.solver.integrator.acceleration_eval
+    ae.overlap_refreshes = overlap
+    if events is not None:
+        names = [p.name for gp in ae.plan.groups for p in gp.passes]
+        names += [f"{n}_{part}" for n in names for part in ("pairs", "rest")]
+        ae.runner = _RecordingRunner(ae.runner, names, events)
+        for name in ("alltoallv_bytes", "ialltoallv_bytes", "wait_exchange"):
+            setattr(comm, name, _recorded(getattr(comm, name), name, events))
+    try:
+        app.run()
+    finally:
+        for name in ("alltoallv_bytes", "ialltoallv_bytes", "wait_exchange"):
+            comm.__dict__.pop(name, None)
+    out = {}
+    for pa in app.solver.particles:
+        n = pa.num_real_particles
+        order = np.argsort(pa.gid[:n])
+        out[pa.name] = {p: np.asarray(pa.properties[p][:n]).reshape(n, -1)[order]
+                        for p in pa.properties}
+    return app, out
+
+
+@pytest.mark.mpi
+def test_the_walls_refresh_travels_while_the_fluids_pairs_run_bit_for_bit():
+    """With Adami walls the walls' pressure, density and ghost velocities are
+    refreshed on their copies inside the evaluation, after the walls' passes
+    and before the fluid's rates read them. The refresh is posted there and
+    completed only between the fluid's pairwise loop over itself (which reads
+    no wall) and its loop over the walls: the plan's overlaps. Every rank's
+    particles come out bit for bit those of the refresh made where it is
+    posted (each particle's sums in the same order), on 2 and 3 ranks."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    events = []
+    app, overlapped = _adami_run(base, True, events)
+    _, blocking = _adami_run(base, False)
+    plan = app.solver.integrator.acceleration_eval.plan
+    problems = []
+    if len(plan.overlaps) != 1 or not list(plan.overlaps.values())[0][1]:
+        problems.append(f"the plan overlaps {plan.overlaps}")
+    (posted_after, (split, _)), = plan.overlaps.items()
+    # per evaluation: the refresh posted after the walls' last pass, the
+    # fluid's pairs, the wait, the fluid's loop over the walls
+    want = [f"pass_{posted_after}", "ialltoallv_bytes", f"pass_{split}_pairs",
+            "wait_exchange", f"pass_{split}_rest"]
+    found = [e for e in events if e in want or e == f"pass_{split}"]
+    evaluations = found.count(f"pass_{posted_after}")
+    if evaluations < 12 or found != want * evaluations:
+        problems.append(f"{evaluations} evaluations, calls {found[:12]}")
+    for name, props in blocking.items():
+        for prop, values in props.items():
+            if not np.array_equal(values, overlapped[name][prop]):
+                problems.append(f"{name}.{prop} differs from the refresh made where posted")
+    assert_all_ranks(comm, problems, "overlapped refresh")
+
+
+@pytest.mark.mpi
+def test_a_rank_failing_while_the_walls_refresh_travels_ends_the_job():
+    """A rank that raises between posting the walls' refresh and waiting for
+    it (in the fluid's pairwise loop) ends the whole job with its message;
+    the other ranks do not hang in their wait."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    script = os.path.join(base, "fails_in_pairs.py")
+    if comm.rank == 0:
+        with open(script, "w") as fh:
+            fh.write(
+                "import sys\n"
+                f"sys.path.insert(0, {EXAMPLES!r})\n"
+                "from dam_break import DamBreak2D\n"
+                "from psph.parallel import get_communicator\n"
+                "class Broken:\n"
+                "    def __init__(self, runner, name):\n"
+                "        self._runner, self._name = runner, name\n"
+                "    def __getattr__(self, name):\n"
+                "        if name != self._name:\n"
+                "            return getattr(self._runner, name)\n"
+                "        def broken(t, dt):\n"
+                "            raise RuntimeError('broken pairs on purpose')\n"
+                "        return broken\n"
+                "class Fails(DamBreak2D):\n"
+                "    def pre_step(self, solver):\n"
+                "        ae = solver.integrator.acceleration_eval\n"
+                "        if get_communicator().rank == 1 and solver.iteration == 3:\n"
+                "            (_, (split, _)), = ae.plan.overlaps.items()\n"
+                "            ae.runner = Broken(ae.runner, f'pass_{split}_pairs')\n"
+                f"Fails(fname='fails').run(['-q', '--no-plot', '-d', {base!r}, '--dx', "
+                "'0.05', '--max-steps', '10', '--disable-output'])\n")
+    comm.barrier()
+    problems = []
+    if comm.rank == 0:
+        env = serial_env()
+        env.pop("PSPH_NO_MPI")
+        mpiexec = os.path.join(os.path.dirname(sys.executable), "mpiexec")
+        try:
+            proc = subprocess.run([mpiexec, "-n", "2", sys.executable, script],
+                                  capture_output=True, text=True, timeout=240, env=env)
+            out = proc.stdout + proc.stderr
+            if proc.returncode == 0 or "psph: rank 1 of 2 failed: RuntimeError: broken " \
+                    "pairs on purpose" not in out:
+                problems.append(f"exit {proc.returncode}: {out[-3000:]}")
+        except subprocess.TimeoutExpired:
+            problems.append("the job hung")
+    assert_all_ranks(comm, problems, "a failure while the refresh travels")
 
 
 def _copies_after_each_update(wall, steps=6, callback=None, app=None, post_step=None):

@@ -812,3 +812,107 @@ def test_a_loop_that_writes_its_neighbours_warns_naming_the_equation_and_line():
         warnings.simplefilter("error", RankDependentWriteWarning)
         pairs = plan_of([Group([E.PairSum("fluid", ["fluid"])])])
     assert pairs.neighbour_writes == []
+
+
+# -- refreshes overlapped with the passes that do not need them ------------------------
+
+def _overlap_plan(*between, fluid_loop=None, write=None):
+    """The walls' pattern of Adami et al.: a pass writes the solid's ``p``
+    (``write``, WriteP by default), ``between`` runs, then one group over the
+    fluid with a pairwise loop over itself (PairSum; ``fluid_loop`` instead)
+    and a loop over the solid reading ``s_p``."""
+    fluid, solid = arrays()
+    solid.add_property("p")
+    solid.add_property("q")
+    solid.add_property("rho")
+    fluid.add_property("p")
+    fluid.add_property("q")
+    rates = [fluid_loop or E.PairSum("fluid", ["fluid"]), E.ReadPQ("fluid", ["solid"])]
+    groups = [Group([write or E.WriteP("solid")]), *between, Group(rates)]
+    plan = plan_of(groups, particles=[fluid, solid])
+    passes = [p for gp in plan.groups for p in gp.passes]
+    return plan, passes
+
+
+def test_the_walls_refresh_completes_between_the_fluids_pairs_and_its_wall_loop():
+    plan, passes = _overlap_plan()
+    write, rates = passes[0], passes[-1]
+    assert plan.refreshes == {write.index: {"solid": ["p"]}}
+    assert rates.kind == "neighbours" and [sl.symmetric for sl in rates.sources] == \
+        [True, False]
+    assert plan.overlaps == {write.index: (rates.index, True)}
+
+
+def test_a_refresh_completes_before_the_first_pass_that_reads_what_it_carries():
+    # no pairwise loop (ReadPQ over the fluid has no loop_pair): the refresh
+    # is complete before the neighbour pass, after the group's initialize
+    plan, passes = _overlap_plan(fluid_loop=E.ReadPQ("fluid", ["fluid", "solid"]))
+    rates = passes[-1]
+    assert passes[-2].kind == "particles" and rates.kind == "neighbours"
+    assert plan.overlaps == {passes[0].index: (rates.index, False)}
+    # a plain group in between that neither reads nor writes it: the refresh
+    # joins that group's (of the h it changes) and completes in the same place
+    plan, passes = _overlap_plan(Group([E.ScaleH("fluid")]),
+                                 fluid_loop=E.ReadPQ("fluid", ["fluid", "solid"]))
+    assert plan.refreshes == {passes[1].index: {"fluid": ["h"], "solid": ["p"]}}
+    assert plan.overlaps == {passes[1].index: (passes[-1].index, False)}
+
+
+@pytest.mark.parametrize("between, why", [
+    (Group([E.ScaleH("fluid")], condition=lambda t, dt: True), "a group that may not run"),
+    (Group([E.ScaleH("fluid")], iterate=True, max_iterations=2), "an iterated group"),
+    (Group([E.CountIterations("fluid")]), "a group with reduce()"),
+    (Group([E.ScaleH("fluid")], update_nnps=True), "a neighbour rebuild"),
+])
+def test_a_refresh_is_complete_before_a_group_that_is_not_plain(between, why):
+    # (a plain pass first, so that there is something to overlap)
+    plan, passes = _overlap_plan(Group([_WritesK("fluid")]), between)
+    assert plan.refreshes[passes[0].index] == {"solid": ["p"]}
+    assert plan.overlaps.get(passes[0].index) == (passes[2].index, False), why
+    # right after the refresh: nothing to overlap
+    plan, passes = _overlap_plan(between)
+    assert passes[0].index not in plan.overlaps, why
+
+
+class _WritesK(Equation):
+    """Writes ``k``, which nothing reads."""
+
+    def loop(self, d_idx, d_k, d_m):
+        d_k[d_idx] = d_m[d_idx]
+
+
+def test_a_refresh_is_not_overlapped_with_a_pass_that_writes_what_it_carries():
+    # the solid's p written again right after: nothing to overlap
+    plan, passes = _overlap_plan(Group([E.WriteP("solid")]))
+    assert passes[1].index in plan.refreshes
+    assert passes[0].index not in plan.refreshes and passes[0].index not in plan.overlaps
+    assert plan.overlaps == {passes[1].index: (passes[-1].index, True)}
+
+
+class _PairReadsP(Equation):
+    """Sums the neighbours' ``p`` into ``sa``, pairwise."""
+
+    def loop(self, d_idx, s_idx, d_sa, s_p, WIJ):
+        d_sa[d_idx] += s_p[s_idx] * WIJ
+
+    def loop_pair(self, d_idx, s_idx, d_sa, s_sa, d_p, s_p, WIJ):
+        d_sa[d_idx] += s_p[s_idx] * WIJ
+        s_sa[s_idx] += d_p[d_idx] * WIJ
+
+
+def test_a_refresh_of_the_pairwise_array_completes_before_its_pairs():
+    # the fluid's p, read by the pairwise loop over the fluid: the refresh
+    # is complete before the whole pass (its pairs read the copies' p), after
+    # the group's initialize
+    fluid, solid = arrays()
+    for pa in (fluid, solid):
+        for name in ("p", "q", "rho"):
+            pa.add_property(name)
+    groups = [Group([E.WriteP("fluid")]),
+              Group([_PairReadsP("fluid", ["fluid"]), E.ReadPQ("fluid", ["solid"])])]
+    plan = plan_of(groups, particles=[fluid, solid])
+    passes = [p for gp in plan.groups for p in gp.passes]
+    rates = passes[-1]
+    assert plan.refreshes == {passes[0].index: {"fluid": ["p"]}}
+    assert rates.sources[0].symmetric
+    assert plan.overlaps == {passes[0].index: (rates.index, False)}

@@ -56,6 +56,12 @@ def byte_layout_unit(counts: Sequence[int], displs: Sequence[int]) -> int:
     return unit
 
 
+#: the tag of :meth:`MPICommunicator.ialltoallv_bytes`'s messages (a pair of
+#: ranks' messages of one tag arrive in the order sent, and nothing else of
+#: psph's sends with it)
+_EXCHANGE_TAG = 7320
+
+
 def _check_op(op: str) -> None:
     if op not in OPS:
         raise ValueError(f"communicator: unknown reduction {op!r}; use one of {list(OPS)}")
@@ -430,39 +436,52 @@ class MPICommunicator(_Timed):
 
     def ialltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
                          recvbuf: np.ndarray, recv_layout: ByteLayout) -> Any:
-        """:meth:`alltoallv_bytes` posted, not waited for (``MPI_Ialltoallv``):
-        the exchange travels while this rank works on; :meth:`wait_exchange`
-        completes it (until then neither buffer may be touched). Collective:
-        every rank posts it, and waits for it, in the same order among its
-        other collectives. Returns the request."""
+        """:meth:`alltoallv_bytes` posted, not waited for: the exchange travels
+        while this rank works on, and :meth:`wait_exchange` completes it
+        (until then neither buffer may be touched). Collective: every rank
+        posts it, and waits for it, in the same order among its other
+        collectives. Returns the request.
+
+        Made of point-to-point ``Isend``/``Irecv`` to and from the ranks with
+        bytes to exchange (this rank's own block is copied at once), not
+        ``MPI_Ialltoallv``: MPICH moves a non-blocking collective on only
+        inside MPI calls, so its data would wait for the receiver's wait,
+        whereas a message within the eager limit leaves at its ``Isend``
+        (docs/performance.md, "The walls' refresh overlapped"). A block too
+        large for a C int count is exchanged at once, blocking."""
         t0 = self._tic()
-        args, types = self._byte_arguments(sendbuf, send_layout, recvbuf, recv_layout)
-        try:
-            request = self.mpi_comm.Ialltoallv(*args)
-        except BaseException:
-            for kind in types:
-                kind.Free()
-            raise
-        self.bytes_sent += sum(send_layout[0]) - send_layout[0][self.rank]
+        (sc, sd), (rc, rd) = send_layout, recv_layout
+        if max(max(sc, default=0), max(rc, default=0)) > MAX_MPI_COUNT:
+            self._alltoallv_bytes(sendbuf, send_layout, recvbuf, recv_layout)
+            requests: list[Any] = []
+        else:
+            me, comm = self.rank, self.mpi_comm
+            if sc[me] != rc[me]:
+                raise ValueError(f"ialltoallv_bytes: sending {sc[me]} bytes to this rank "
+                                 f"but expecting {rc[me]}")
+            byte = self.MPI.BYTE
+            requests = [comm.Irecv([recvbuf[rd[q]:rd[q] + rc[q]], byte], source=q,
+                                   tag=_EXCHANGE_TAG)
+                        for q in range(self.size) if q != me and rc[q]]
+            requests += [comm.Isend([sendbuf[sd[q]:sd[q] + sc[q]], byte], dest=q,
+                                    tag=_EXCHANGE_TAG)
+                         for q in range(self.size) if q != me and sc[q]]
+            recvbuf[rd[me]:rd[me] + rc[me]] = sendbuf[sd[me]:sd[me] + sc[me]]
+        self.bytes_sent += sum(sc) - sc[self.rank]
         self._toc(t0)
-        return (request, types)
+        return requests
 
     def test_exchange(self, request: Any) -> bool:
         """Whether a posted exchange (:meth:`ialltoallv_bytes`) is complete
-        (``MPI_Test``, which also lets MPI move it on); local, not counted
+        (``MPI_Testall``, which also lets MPI move it on); local, not counted
         among the collectives."""
-        return bool(request[0].Test())
+        return bool(self.MPI.Request.Testall(request))
 
     def wait_exchange(self, request: Any) -> None:
         """Complete a posted exchange (:meth:`ialltoallv_bytes`): a wait for
-        the other ranks, timed and watched as a collective."""
+        the other ranks' messages, timed and watched as a collective."""
         t0 = self._tic()
-        try:
-            request[0].Wait()
-        finally:
-            for kind in request[1]:
-                kind.Free()
-            request[1].clear()
+        self.MPI.Request.Waitall(request)
         self._toc(t0)
 
     def _alltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
