@@ -103,7 +103,7 @@ def analyse(ranks: list[list[Record]]) -> dict[str, Any]:
     common = max(counts, key=lambda s: counts[s])
     points = []
     for k, name in enumerate(common):
-        waits, latency, seg_wall, seg_cpu = [], [], [], []
+        waits, latency, seg_wall, seg_cpu, inside = [], [], [], [], []
         for sig, a, _ in steps:
             if sig != common:
                 continue
@@ -121,6 +121,7 @@ def analyse(ranks: list[list[Record]]) -> dict[str, Any]:
             exits = np.array([rec[i][2] for rec in ranks])
             waits.append(entry.max() - entry)
             latency.append(exits - entry.max())
+            inside.append(exits - entry)
             seg_wall.append(np.array([rec[i][1] - rec[prev][2] for rec in ranks]))
             seg_cpu.append(np.array([rec[i][3] - rec[prev][4] for rec in ranks]))
         if not waits:
@@ -133,6 +134,7 @@ def analyse(ranks: list[list[Record]]) -> dict[str, Any]:
             "wait_mean": w.mean(axis=0).tolist(), "wait_median": np.median(w, axis=0).tolist(),
             "last_share": [float(np.mean(last == r)) for r in range(w.shape[1])],
             "latency_median": float(np.median(lat)),
+            "inside_median": np.median(np.array(inside), axis=0).tolist(),
             "work_wall_median": np.median(sw, axis=0).tolist(),
             "work_cpu_median": np.median(sc, axis=0).tolist(),
             "work_cpu_mean": sc.mean(axis=0).tolist(),
@@ -158,7 +160,8 @@ def summarise(result: dict[str, Any]) -> str:
             f"  {p['index'] + 1}. {p['call']} ({p['steps']} steps): wait mean "
             f"{us(p['wait_mean'])}, median {us(p['wait_median'])}; came last "
             f"{' / '.join(f'{100 * s:.0f} %' for s in p['last_share'])}; latency after the "
-            f"last entry {1e6 * p['latency_median']:.1f}; own work before it, median wall "
+            f"last entry {1e6 * p['latency_median']:.1f}; time in the call, median "
+            f"{us(p['inside_median'])}; own work before it, median wall "
             f"{us(p['work_wall_median'])}, CPU {us(p['work_cpu_median'])} (mean "
             f"{us(p['work_cpu_mean'])})")
     return "\n".join(lines)

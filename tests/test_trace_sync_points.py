@@ -46,6 +46,8 @@ def test_the_waits_at_each_sync_point_and_the_work_before_it():
     assert first["wait_median"] == pytest.approx([0.3, 0.0])
     assert first["last_share"] == [0.0, 1.0]
     assert first["latency_median"] == pytest.approx(0.2)
+    # (rank 0 waited in it 0.3 s more than rank 1)
+    assert first["inside_median"] == pytest.approx([0.5, 0.2])
     # since the refresh of the step before (or the check's allreduce)
     assert first["work_wall_median"][1] - first["work_wall_median"][0] == pytest.approx(0.3)
     assert second["call"] == "alltoallv_bytes" and second["steps"] == 3

@@ -326,8 +326,6 @@ class AccelerationEval:
                     start = perf_counter()
                     parts[1](t, dt)
                 seconds[dest] += perf_counter() - start
-                if self._pending is not None:
-                    self._pending.test()  # (MPI moves an exchange on only in its calls)
                 if todo:
                     if post:
                         self._post_refresh(todo)
