@@ -186,18 +186,16 @@ def test_exchanges_beyond_the_c_int_limit_count_in_larger_units(monkeypatch):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("limit", [None, 100])
+@pytest.mark.parametrize("limit", [None, 8])
 def test_a_posted_byte_exchange_delivers_what_the_blocking_one_does(monkeypatch, limit):
     """``ialltoallv_bytes`` then ``wait_exchange`` (the overlapped halo
     refresh) gives the bytes ``alltoallv_bytes`` gives: blocks of every size
     to every rank, none to some, this rank's own block; blocks above the
-    count limit (``limit``) are exchanged at once. ``test_exchange`` says
+    count limit (``limit``) go in pieces. ``test_exchange`` says
     True once it is complete."""
     from psph.parallel import communicator as cm
 
     comm = get_communicator()
-    if limit is not None:
-        monkeypatch.setattr(cm, "MAX_MPI_COUNT", limit)
     P, r = comm.size, comm.rank
     # rank r sends 7 (r + q) bytes to rank q, none to rank (r + 1) % P
     def count(p, q):
@@ -210,6 +208,10 @@ def test_a_posted_byte_exchange_delivers_what_the_blocking_one_does(monkeypatch,
                            for q, c in enumerate(sc)])
     want = np.empty(sum(rc), dtype=np.uint8)
     comm.alltoallv_bytes(send, (sc, sd), want, (rc, rd))
+    if limit is not None:
+        monkeypatch.setattr(cm, "MAX_MPI_COUNT", limit)
+        if not [start for start, n in cm._pieces(3, 20)] == [3, 11, 19]:
+            raise AssertionError(f"pieces of 20 bytes at most {limit}: {cm._pieces(3, 20)}")
     got = np.full(sum(rc), 255, dtype=np.uint8)
     request = comm.ialltoallv_bytes(send, (sc, sd), got, (rc, rd))
     comm.barrier()  # (every rank has posted)

@@ -62,6 +62,14 @@ def byte_layout_unit(counts: Sequence[int], displs: Sequence[int]) -> int:
 _EXCHANGE_TAG = 7320
 
 
+def _pieces(start: int, count: int) -> list[tuple[int, int]]:
+    """``(offset, bytes)`` of the messages that carry ``count`` bytes from
+    ``start``: none for 0, else pieces of at most :data:`MAX_MPI_COUNT`
+    (messages of one source and tag arrive in the order sent)."""
+    step = MAX_MPI_COUNT
+    return [(start + k, min(step, count - k)) for k in range(0, count, step)]
+
+
 def _check_op(op: str) -> None:
     if op not in OPS:
         raise ValueError(f"communicator: unknown reduction {op!r}; use one of {list(OPS)}")
@@ -447,26 +455,23 @@ class MPICommunicator(_Timed):
         ``MPI_Ialltoallv``: MPICH moves a non-blocking collective on only
         inside MPI calls, so its data would wait for the receiver's wait,
         whereas a message within the eager limit leaves at its ``Isend``
-        (docs/performance.md, "The walls' refresh overlapped"). A block too
-        large for a C int count is exchanged at once, blocking."""
+        (docs/performance.md, "Two ranks: the walls' refresh overlapped").
+        A block larger than an MPI count goes in pieces
+        (:func:`_pieces`), which both sides cut alike."""
         t0 = self._tic()
         (sc, sd), (rc, rd) = send_layout, recv_layout
-        if max(max(sc, default=0), max(rc, default=0)) > MAX_MPI_COUNT:
-            self._alltoallv_bytes(sendbuf, send_layout, recvbuf, recv_layout)
-            requests: list[Any] = []
-        else:
-            me, comm = self.rank, self.mpi_comm
-            if sc[me] != rc[me]:
-                raise ValueError(f"ialltoallv_bytes: sending {sc[me]} bytes to this rank "
-                                 f"but expecting {rc[me]}")
-            byte = self.MPI.BYTE
-            requests = [comm.Irecv([recvbuf[rd[q]:rd[q] + rc[q]], byte], source=q,
-                                   tag=_EXCHANGE_TAG)
-                        for q in range(self.size) if q != me and rc[q]]
-            requests += [comm.Isend([sendbuf[sd[q]:sd[q] + sc[q]], byte], dest=q,
-                                    tag=_EXCHANGE_TAG)
-                         for q in range(self.size) if q != me and sc[q]]
-            recvbuf[rd[me]:rd[me] + rc[me]] = sendbuf[sd[me]:sd[me] + sc[me]]
+        me, comm = self.rank, self.mpi_comm
+        if sc[me] != rc[me]:
+            raise ValueError(f"ialltoallv_bytes: sending {sc[me]} bytes to this rank "
+                             f"but expecting {rc[me]}")
+        byte = self.MPI.BYTE
+        requests: list[Any] = [
+            comm.Irecv([recvbuf[start:start + n], byte], source=q, tag=_EXCHANGE_TAG)
+            for q in range(self.size) if q != me for start, n in _pieces(rd[q], rc[q])]
+        requests += [
+            comm.Isend([sendbuf[start:start + n], byte], dest=q, tag=_EXCHANGE_TAG)
+            for q in range(self.size) if q != me for start, n in _pieces(sd[q], sc[q])]
+        recvbuf[rd[me]:rd[me] + rc[me]] = sendbuf[sd[me]:sd[me] + sc[me]]
         self.bytes_sent += sum(sc) - sc[self.rank]
         self._toc(t0)
         return requests
