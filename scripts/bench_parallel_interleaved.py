@@ -30,12 +30,12 @@ each alone; ``2 x alone / together`` is the speedup a perfectly split,
 overhead-free code could have on these cores then, and the speedup over
 it is the share of that which psph gets.
 
-``--ab-overlap`` adds, every cycle, a block of the same 2-rank run with its
-halo refreshes completed where they are posted
-(``AccelerationEval.overlap_refreshes = False``, the code before the
-overlap), next to the block with them overlapped (the default), the two in
-alternating order from cycle to cycle; each cycle's ratio of the two mean
-steps is a paired A/B of the overlap, its median over the cycles the figure.
+``--ab-overlap`` runs, every cycle, the 2-rank run's block twice: with its
+halo refreshes completed where they are posted (the default) and with them
+overlapped as the example's ``--overlap-halo`` has it
+(``AccelerationEval.overlap_refreshes``), the two in alternating order from
+cycle to cycle; each cycle's ratio of the two mean steps is a paired A/B of
+the overlap, its median over the cycles the figure.
 
 Usage::
 

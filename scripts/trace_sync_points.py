@@ -28,7 +28,7 @@ Ranks on several machines do not share a clock: run it on one.
 Usage::
 
     mpiexec -n 2 python scripts/trace_sync_points.py [--warmup 50] [--steps 300] \\
-        [--example PATH] [--no-overlap] -- --dx 0.01 --wall dynamic
+        [--example PATH] -- --dx 0.01 --wall dynamic [--overlap-halo]
 """
 
 from __future__ import annotations
@@ -172,9 +172,6 @@ def main() -> None:
     p.add_argument("--example", default=os.path.join(ROOT, "examples", "dam_break.py"))
     p.add_argument("--warmup", type=int, default=50)
     p.add_argument("--steps", type=int, default=300)
-    p.add_argument("--no-overlap", action="store_true",
-                   help="complete every halo refresh where it is posted (the evaluator's "
-                        "overlap_refreshes off), to compare")
     p.add_argument("example_args", nargs=argparse.REMAINDER)
     args = p.parse_args()
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -186,8 +183,6 @@ def main() -> None:
     app.setup(["--disable-output", "--no-plot", "-q", "-d", out, "--max-steps",
                str(args.warmup)] + [a for a in args.example_args if a != "--"])
     solver = app.solver
-    if args.no_overlap:
-        solver.integrator.acceleration_eval.overlap_refreshes = False
     solver.solve()  # the warm-up (and the initial evaluation)
     comm = solver.comm
     records: list[Record] = []

@@ -395,9 +395,10 @@ def _adami_run(base, overlap, events=None, steps=12):
     comm = get_communicator()
     app = dam_break_app()(fname="dam_break")
     app.setup(["-q", "--no-plot", "-d", os.path.join(base, f"adami-{overlap}"), "--dx",
-               "0.04", "--max-steps", str(steps), "--disable-output", "--deterministic"])
+               "0.04", "--max-steps", str(steps), "--disable-output", "--deterministic",
+               *(["--overlap-halo"] if overlap else [])])
     ae = app.solver.integrator.acceleration_eval
-    ae.overlap_refreshes = overlap
+    assert ae.overlap_refreshes is overlap
     if events is not None:
         names = [p.name for gp in ae.plan.groups for p in gp.passes]
         names += [f"{n}_{part}" for n in names for part in ("pairs", "rest")]
@@ -424,7 +425,8 @@ def test_the_walls_refresh_travels_while_the_fluids_pairs_run_bit_for_bit():
     refreshed on their copies inside the evaluation, after the walls' passes
     and before the fluid's rates read them. The refresh is posted there and
     completed only between the fluid's pairwise loop over itself (which reads
-    no wall) and its loop over the walls: the plan's overlaps. Every rank's
+    no wall) and its loop over the walls: the plan's overlaps, with
+    ``--overlap-halo``. Every rank's
     particles come out bit for bit those of the refresh made where it is
     posted (each particle's sums in the same order), on 2 and 3 ranks."""
     comm = get_communicator()
@@ -483,7 +485,7 @@ def test_a_rank_failing_while_the_walls_refresh_travels_ends_the_job():
                 "            (_, (split, _)), = ae.plan.overlaps.items()\n"
                 "            ae.runner = Broken(ae.runner, f'pass_{split}_pairs')\n"
                 f"Fails(fname='fails').run(['-q', '--no-plot', '-d', {base!r}, '--dx', "
-                "'0.05', '--max-steps', '10', '--disable-output'])\n")
+                "'0.05', '--max-steps', '10', '--disable-output', '--overlap-halo'])\n")
     comm.barrier()
     problems = []
     if comm.rank == 0:

@@ -949,6 +949,12 @@ class Application:
             help="MPI load balance by the cost model only, so that repeated runs on "
                  "the same number of ranks give bitwise equal results (a rank slowed "
                  "by another job is not relieved)")
+        add("--overlap-halo", action="store_true",
+            help="under MPI, post the halo refreshes inside the evaluation that the plan "
+                 "can overlap (the Adami walls' refresh) and complete them after the "
+                 "fluid's own pair loop; the same results bit for bit; off by default, "
+                 "as on 2 ranks of a 2-core machine it measured no faster "
+                 "(docs/performance.md)")
         add("--probe-interval", type=float, default=None,
             help="simulated time between samples of the probes and gauges")
         add("--halo-skin", type=float, default=0.3,
@@ -1204,6 +1210,8 @@ class Application:
         solver.parameters = self._parameters()
         solver.setup(self.particles, self.equations, domain=domain, openmp=o.openmp,
                      symmetric=o.symmetric_pairs)
+        if o.overlap_halo:
+            solver._ae.overlap_refreshes = True
         if restart_data is not None:
             solver.load_restart_state(restart_data["solver_data"])
             before = restart_data["solver_data"].get("wall_time")

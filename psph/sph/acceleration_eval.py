@@ -107,9 +107,12 @@ class AccelerationEval:
 
     #: post the refreshes the plan can overlap (:attr:`ModulePlan.overlaps`)
     #: and complete them where it says, with a halo that can
-    #: (``post_refresh_all``); False completes every refresh where it is
-    #: posted, as before (the same results, bit for bit: for measurements)
-    overlap_refreshes: bool = True
+    #: (``post_refresh_all``; the application's ``--overlap-halo``); False,
+    #: the default, completes every refresh where it is posted. The results
+    #: are the same bit for bit; on 2 ranks of a 2-core machine the overlap
+    #: measured no faster (docs/performance.md, "Two ranks: the walls'
+    #: refresh overlapped")
+    overlap_refreshes: bool = False
 
     def __init__(self, particles: Sequence[ParticleArray],
                  equations: Sequence[Equation | Group], kernel: Kernel,
