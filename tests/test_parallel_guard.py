@@ -246,3 +246,110 @@ def test_a_crash_in_a_one_rank_run_inside_a_larger_job_ends_the_job(tmp_path):
     assert "psph: rank 1 of 2 failed: RuntimeError: boom in a one-rank run" in out.stderr, text
     assert "not reached" not in out.stdout, text
     assert time.monotonic() - start < 40, text
+
+
+FAULT_APP = os.path.join(ROOT, "tests", "fault_app.py")
+
+
+def run_fault_app(tmp_path, ranks, *args, timeout=120):
+    """tests/fault_app.py on ``ranks`` ranks (1: serially, no mpiexec)."""
+    launch = [] if ranks == 1 else mpiexec_command(ranks)
+    out = subprocess.run([*launch, sys.executable, FAULT_APP, "-q", "--no-progress",
+                          "--max-steps", "2", "-d", str(tmp_path / "out"), *args],
+                         env=clean_env(), capture_output=True, text=True, timeout=timeout,
+                         cwd=tmp_path)
+    return out, out.stdout + out.stderr
+
+
+@pytest.mark.parametrize("ranks", [1, 2, 3])
+def test_a_bad_option_value_is_said_once_as_argparse_says_it(tmp_path, ranks):
+    """A scene's own check of an option (a ValueError in
+    consume_user_options) printed its traceback once per rank; now one line,
+    ``PROG: error: MESSAGE``, and status 2 on every rank, as argparse's
+    errors; the job ends at once."""
+    out, text = run_fault_app(tmp_path, ranks, "--fault-step", "-1")
+    assert out.returncode == 2, text
+    assert out.stderr.strip() == "fault_app.py: error: --fault-step must be >= 0, got -1", text
+    # argparse's own errors too: once
+    out, text = run_fault_app(tmp_path, ranks, "--no-such-option")
+    assert out.returncode == 2 and text.count("unrecognized arguments: --no-such-option") == 1
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_a_start_up_error_on_every_rank_is_said_once(tmp_path, ranks):
+    """A missing restart file, a bad mass: every rank raises the same error
+    at start-up; it is printed once (one traceback, then the one line that
+    names it and the ranks), and every rank ends with status 1."""
+    missing = str(tmp_path / "nothere_10.hdf5")
+    out, text = run_fault_app(tmp_path, ranks, "--restart", missing)
+    assert out.returncode == 1, text
+    assert text.count("Traceback") == 1 and text.count("FileNotFoundError: psph") == 2, text
+    assert out.stderr.rstrip().splitlines()[-1] == (
+        f"psph: the run could not start on all {ranks} ranks: FileNotFoundError: psph "
+        f"output file {missing!r} does not exist; the whole job ends"), text
+    assert "failed:" not in text  # (the per-rank abort line of the guard)
+    out, text = run_fault_app(tmp_path, ranks, "--bad-mass", "negative")
+    assert out.returncode == 1, text
+    assert text.count("Traceback") == 1, text
+    assert f"psph: the run could not start on all {ranks} ranks: ValueError: array " \
+           "'fluid': particle gid 3 has mass m = -1.0" in text, text
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_a_start_up_error_on_one_rank_names_it_and_ends_every_rank(tmp_path, ranks):
+    out, text = run_fault_app(tmp_path, ranks, "--fault", "create", "--fault-rank", "1",
+                              timeout=60)
+    assert out.returncode == 1, text
+    assert text.count("Traceback") == 1 and "rank 1's traceback:" in text, text
+    assert out.stderr.rstrip().splitlines()[-1] == (
+        f"psph: the run could not start on rank 1 of {ranks}: RuntimeError: injected fault "
+        "in create_particles on rank 1; the whole job ends"), text
+
+
+#: rank 0 gets SIGTERM in the time loop and its MPI Abort never returns
+ABORT_HANGS = """
+    import os, signal, sys, time
+    sys.path.insert(0, {tests!r})
+    from periodic_app import PeriodicShear
+    from psph.parallel import communicator, get_communicator
+    from psph.solver.tools import Tool
+
+    communicator.ABORT_GRACE = 1.0
+    comm = get_communicator()
+
+    class Hanging:
+        def __init__(self, inner):
+            self.inner = inner
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+        def Abort(self, code=1):
+            time.sleep(600)
+
+    class Kill(Tool):
+        def pre_step(self, solver):
+            if solver.count == 2 and comm.rank == 0:
+                comm.mpi_comm = Hanging(comm.mpi_comm)
+                os.kill(os.getpid(), signal.SIGTERM)
+
+    class App(PeriodicShear):
+        def create_tools(self):
+            return [Kill()]
+
+    App(fname="periodic").run(["--nx", "8", "--no-plot", "-q", "--no-progress",
+                               "--max-steps", "20", "--pfreq", "100"])
+    print("not reached", flush=True)
+"""
+
+
+def test_an_mpi_abort_that_does_not_return_is_bounded(tmp_path):
+    """SIGTERM on one rank ends the job through MPI Abort; an Abort that did
+    not return kept that rank, and the others waiting for it, for good. Past
+    ABORT_GRACE the rank is ended from outside, and mpiexec ends the rest."""
+    import time
+    t0 = time.monotonic()
+    out, text = run_on_two_ranks(tmp_path, "abort.py", ABORT_HANGS.format(
+        tests=os.path.join(ROOT, "tests")), timeout=120)
+    assert time.monotonic() - t0 < 60, text
+    assert out.returncode != 0 and "not reached" not in text, text
+    assert "psph: rank 0 of 2 was terminated (SIGTERM); the whole job ends" in text, text
+    assert "psph: rank 0 of 2: MPI Abort has not ended the job within 1 s" in text, text
