@@ -67,3 +67,34 @@ def test_costs_without_neighbour_passes(tmp_path, monkeypatch):
     ae.compute(0.0, 0.1)
     costs = ae.particle_costs()
     assert costs["fluid"] == pytest.approx(np.full(5, cost_model.PARTICLE_COST))
+
+
+def test_costs_per_phase_put_each_pass_in_the_phases_it_ran_in(tmp_path, monkeypatch):
+    """With the phases each pass ran in (as the passes note them while a
+    phase counter is set), the costs are one column per phase: a pass in
+    one phase adds to its column only, a pass in two adds to both, a pass
+    that did not run adds nothing; with every pass in one phase the columns
+    add up to the costs without phases."""
+    ae, nnps, fluid, wall = setup_eval(tmp_path, monkeypatch)
+    plain = ae.particle_costs()
+    ae.phase_counter = lambda: 1
+    ae.compute(0.0, 0.1)
+    noted = ae.take_pass_phases()
+    assert noted and all(v == (1,) for v in noted.values()), noted
+    assert ae.take_pass_phases() == {}  # (taken: the record starts again)
+    one = ae.particle_costs(noted, 2)
+    assert one["fluid"].shape == (fluid.num_real_particles, 2)
+    np.testing.assert_allclose(one["fluid"][:, 1], plain["fluid"])
+    np.testing.assert_allclose(one["wall"][:, 1], plain["wall"])
+    assert not one["fluid"][:, 0].any() and not one["wall"][:, 0].any()
+    # The fluid's neighbour pass in phases 0 and 2, every other pass not run.
+    nbr = next(p.index for p in ae.plan.passes if p.dest == "fluid" and p.kind == "neighbours")
+    split = ae.particle_costs({nbr: (0, 2)}, 3)
+    np.testing.assert_allclose(split["fluid"][:, 0], split["fluid"][:, 2])
+    assert not split["fluid"][:, 1].any() and not split["wall"].any()
+    cc = cost_model.CANDIDATE_COST
+    want = cost_model.STENCIL_COST * 2 + sum(
+        nnps.count_neighbors(s, 0) + cc * nnps.count_candidates(s, 0) for s in (0, 1))
+    np.testing.assert_allclose(split["fluid"][:, 0], want)
+    with pytest.raises(ValueError, match="phases"):
+        ae.particle_costs({nbr: (3,)}, 3)

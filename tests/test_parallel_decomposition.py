@@ -346,3 +346,105 @@ def test_a_bisection_binning_one_node_cuts_where_the_general_binning_does(monkey
         assert np.array_equal(f.part_weights, slow.part_weights)
         assert np.array_equal(f.owner_of(pos), slow.owner_of(pos))
     assert 1 in calls
+
+
+def _line(n):
+    """``n`` particles evenly along x in [0, 1) (a 2D strip)."""
+    x = (np.arange(n) + 0.5) / n
+    return np.c_[x, np.zeros(n)]
+
+
+def test_one_phase_column_cuts_as_one_weight():
+    rng = np.random.default_rng(11)
+    pos, w = clustered(rng, 5000, 2), rng.random(5000)
+    for p in (2, 3, 5):
+        a = recursive_coordinate_bisection(SerialCommunicator(), pos, 2, weights=w, nparts=p)
+        b = recursive_coordinate_bisection(SerialCommunicator(), pos, 2, weights=w[:, None],
+                                           nparts=p)
+        assert np.array_equal(a.cut, b.cut) and np.array_equal(a.axis, b.axis)
+        assert np.array_equal(a.part_weights, b.part_weights) and a.imbalance == b.imbalance
+
+
+def test_phase_weights_cut_for_the_sum_of_the_phases_maxima():
+    """Two phases between sync points: phase B (the pair work) is even
+    along the strip, phase A (say the fluid's stages) weighs only the left
+    30 %. The cut balancing the total lies at 0.47 and leaves both phases
+    imbalanced (each sync point waits for its own slower part); the cut by
+    the phases' weights balances B, the larger, at 0.5 (A cannot be balanced
+    by a cut that keeps B near balance): its sum of the phases' maxima is
+    the least, and its imbalance is the phases'."""
+    n = 20_000
+    pos = _line(n)
+    b = np.ones(n)
+    a = np.where(pos[:, 0] < 0.3, 0.2, 0.0)
+    total = recursive_coordinate_bisection(SerialCommunicator(), pos, 2, weights=a + b,
+                                           nparts=2)
+    phased = recursive_coordinate_bisection(SerialCommunicator(), pos, 2,
+                                            weights=np.c_[a, b], nparts=2)
+    assert total.cut[0] == pytest.approx(0.47, abs=1e-3)
+    assert phased.cut[0] == pytest.approx(0.5, abs=1e-3)
+    assert phased.part_weights.shape == (2, 2)
+
+    def sum_of_maxima(dec):
+        owner = dec.owner_of(pos)
+        return sum(max(col[owner == r].sum() for r in range(2)) for col in (a, b))
+
+    assert sum_of_maxima(phased) < sum_of_maxima(total) - 0.02 * n
+    np.testing.assert_allclose(phased.part_weights.sum(axis=0), [a.sum(), b.sum()])
+    want = sum_of_maxima(phased) / (0.5 * (a.sum() + b.sum())) - 1.0
+    assert phased.imbalance == pytest.approx(want, rel=1e-9)
+
+
+@pytest.mark.parametrize("dim,nparts", [(2, 2), (2, 3), (3, 2), (3, 4)])
+def test_phase_weights_never_lose_more_than_the_total_cut_on_two_parts(dim, nparts):
+    """On random loads of three phases that lie differently in space, the
+    cut by phases loses no more at its sync points (the sum of the phases'
+    maxima over the parts) than the cut by the total, on two parts (where
+    the objective is that sum exactly) and, as a heuristic, on more; the
+    parts still tile the box."""
+    rng = np.random.default_rng(dim * 10 + nparts)
+    pos = clustered(rng, 6000, dim)
+    cols = np.c_[rng.random(6000), (pos[:, 0] > 0.5) * rng.random(6000),
+                 (pos[:, -1] < 0.3) * 3.0]
+    total = recursive_coordinate_bisection(SerialCommunicator(), pos, dim,
+                                           weights=cols.sum(axis=1), nparts=nparts)
+    phased = recursive_coordinate_bisection(SerialCommunicator(), pos, dim, weights=cols,
+                                            nparts=nparts)
+    assert not tiling_problems(phased, pos)
+
+    def lost(dec):
+        owner = dec.owner_of(pos)
+        return sum(max(c[owner == r].sum() for r in range(nparts)) for c in cols.T)
+
+    slack = 1.0 if nparts == 2 else 1.05
+    assert lost(phased) <= slack * lost(total) + 1e-9, (lost(phased), lost(total))
+
+
+def test_phase_weights_are_checked():
+    pos = _line(10)
+    with pytest.raises(ValueError, match="weights"):
+        recursive_coordinate_bisection(SerialCommunicator(), pos, 2, weights=np.ones((10, 2)) * -1)
+    with pytest.raises(ValueError, match=r"expected \(10,\) or \(10, K\)"):
+        recursive_coordinate_bisection(SerialCommunicator(), pos, 2, weights=np.ones((9, 2)))
+
+
+@pytest.mark.mpi(min_size=2)
+def test_parallel_phase_weights_cut_as_one_process_holding_them_all():
+    """The ranks' histograms of each phase add up: P ranks with their own
+    particles get the cut one process holding all of them gets."""
+    comm = get_communicator()
+    rng = np.random.default_rng(3)
+    n = 4000
+    pos = clustered(rng, n, 2)
+    cols = np.c_[rng.random(n), (pos[:, 0] > 0.4) * 2.0]
+    mine = np.arange(n) % comm.size == comm.rank
+    par = recursive_coordinate_bisection(comm, pos[mine], 2, weights=cols[mine])
+    one = recursive_coordinate_bisection(SerialCommunicator(), pos, 2, weights=cols,
+                                         nparts=comm.size)
+    problems = []
+    if not (np.allclose(par.cut, one.cut, rtol=0, atol=1e-12)
+            and np.array_equal(par.axis, one.axis)):
+        problems.append(f"cuts {par.cut} against {one.cut}")
+    if not np.allclose(par.part_weights, one.part_weights, rtol=1e-12):
+        problems.append(f"part weights {par.part_weights} against {one.part_weights}")
+    assert_all_ranks(comm, problems, "phase weights on ranks")

@@ -533,3 +533,105 @@ def test_a_long_window_keeps_exactly_its_latest_steps():
     want = [float(s) for s in range(last - BUSY_STEPS_KEPT + 1, last + 1)]
     assert_all_ranks(comm, [] if kept == want else [f"kept {kept[:4]} ... {kept[-2:]}"],
                      "latest steps")
+
+
+def test_phase_imbalance_is_what_the_sync_points_lose():
+    from psph.parallel.decomposition import phase_imbalance
+    # two ranks, two phases in opposite directions: the totals (3.0 each)
+    # are balanced, every sync point waits for its own slower rank
+    loads = np.array([[1.0, 2.0], [2.0, 1.0]])
+    assert phase_imbalance(loads) == pytest.approx(4.0 / 3.0 - 1.0)
+    assert phase_imbalance(loads.sum(axis=1)) == 0.0
+    assert phase_imbalance(np.array([1.0, 3.0])) == pytest.approx(0.5)
+    assert phase_imbalance(np.zeros((2, 3))) == 0.0
+
+
+def test_scale_phases_gives_each_phase_its_measured_seconds():
+    from psph.parallel.load_balance import scale_phases
+    w = {"fluid": np.array([[1.0, 2.0], [1.0, 2.0]]), "wall": np.array([[0.0, 4.0]])}
+    out = scale_phases(w, np.array([4.0, 0.0]), SerialCommunicator())
+    # phase 0: 2 units measured as 4 s; phase 1: no seconds, kept as it was
+    np.testing.assert_allclose(out["fluid"], [[2.0, 2.0], [2.0, 2.0]])
+    np.testing.assert_allclose(out["wall"], [[0.0, 4.0]])
+
+
+@pytest.mark.mpi(min_size=2)
+def test_opposite_phase_imbalances_are_corrected_with_phase_weights():
+    """Every rank busy the same seconds a step, but rank 0 slower in the
+    first phase and faster in the second by as much (the traces' case with
+    Adami walls): without the phases the balancer sees nothing; with them
+    it sees the phases' imbalance, rebalances with one weight column per
+    phase (the model asked for the phases the passes ran in), and its
+    imbalance is the phases'."""
+    comm = get_communicator()
+    problems = []
+    for with_phases in (False, True):
+        lb = LoadBalancer(comm, threshold=0.1, interval=50, persistence=2, queue_clock=False)
+        asked, weights = [], []
+
+        def model(phases=None, nphases=1):
+            asked.append((phases, nphases))
+            return {"a": np.ones((10, nphases)) if phases is not None else np.ones(10)}
+
+        lb.use_cost_model(model, weights.append)
+        for step in range(1, 40):
+            first = 0.3 if comm.rank == 0 else 0.2
+            phases = [first, 1.0 - first] if with_phases else None
+            lb.after_step({"a": 0.9}, busy=1.0, phases=phases,
+                          pass_phases={0: (0,), 1: (1,)} if with_phases else None)
+            if step == 1:
+                lb.rebalance_seconds = 1e-3
+        if not with_phases and weights:
+            problems.append(f"balanced totals rebalanced {len(weights)} times")
+        if with_phases:
+            if not weights:
+                problems.append("opposite phases never rebalanced")
+            elif weights[0]["a"].shape != (10, 2):
+                problems.append(f"weights of shape {weights[0]['a'].shape}")
+            if ({0: (0,), 1: (1,)}, 2) not in asked:
+                problems.append(f"the model was asked {asked}")
+            if not lb.last_imbalance == pytest.approx(0.1 / 1.0, rel=1e-6):
+                problems.append(f"imbalance {lb.last_imbalance}")
+            if lb.last_phase_loads is None or lb.last_phase_loads.shape != (comm.size, 2):
+                problems.append(f"phase loads {lb.last_phase_loads}")
+    assert_all_ranks(comm, problems, "phase imbalance")
+
+
+@pytest.mark.mpi(min_size=2)
+def test_the_communicator_times_the_work_between_collectives():
+    comm = get_communicator()
+    comm.start_phases()
+    start = time.perf_counter()
+    _spin(0.002)
+    assert comm.phase() == 0
+    comm.allreduce(1.0, "sum")
+    assert comm.phase() == 1
+    _spin(0.004)
+    comm.barrier()
+    end = time.perf_counter()
+    phases = comm.take_phases(start, end)
+    comm.phase_marks = None
+    problems = []
+    if len(phases) != 3 or not (phases[0] >= 0.002 and phases[1] >= 0.004 and phases[2] >= 0):
+        problems.append(f"phases {phases}")
+    if sum(phases) > end - start:
+        problems.append(f"phases {phases} longer than the {end - start} s")
+    assert_all_ranks(comm, problems, "phases")
+
+
+@pytest.mark.mpi(min_size=2)
+def test_a_solver_hands_the_balancer_its_phases():
+    """The dam break on the ranks (Adami walls: three collectives a step)
+    hands the balancer each step's phases and the passes' phases; its
+    measured checks weigh them (results equal to serial: the other tests)."""
+    comm = get_communicator()
+    out = shared_tempdir(comm, "psph-mpi-test-")
+    app = _dam_break(out, deterministic=False)
+    lb = app.solver.load_balancer
+    problems = []
+    loads = lb.last_phase_loads
+    if loads is None or loads.shape[0] != comm.size or loads.shape[1] < 3:
+        problems.append(f"phase loads {loads}")
+    if app.comm.phase_marks is not None:
+        problems.append("the phases are still recorded after the run")
+    assert_all_ranks(comm, problems, "solver phases")

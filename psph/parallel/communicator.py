@@ -90,11 +90,46 @@ ByteLayout = Tuple[List[int], List[int]]
 
 
 class _Timed:
-    """Bookkeeping shared by both communicators."""
+    """Bookkeeping shared by both communicators.
+
+    A step's *phases* are its stretches of work between two collectives:
+    every rank waits at each collective for the slowest rank of the phase
+    before it (the load balancer weighs them apart). While
+    :attr:`phase_marks` is a list (:meth:`start_phases`), every outermost
+    collective appends its entry and exit clocks to it.
+    """
 
     def __init__(self) -> None:
         self.comm_time = 0.0
         self.bytes_sent = 0
+        #: the entry and exit clocks of the collectives since
+        #: :meth:`start_phases` (None: not recorded)
+        self.phase_marks: list[float] | None = None
+        self._depth = 0
+
+    def start_phases(self) -> None:
+        """Record the collectives' clocks from now on (see :meth:`take_phases`)."""
+        self.phase_marks = []
+        self._depth = 0
+
+    def phase(self) -> int:
+        """The phase the caller is in: the collectives made since the last
+        :meth:`start_phases` or :meth:`take_phases` (0 when not recording)."""
+        marks = self.phase_marks
+        return len(marks) // 2 if marks is not None else 0
+
+    def take_phases(self, start: float, end: float) -> list[float]:
+        """The seconds of work of each phase between the clocks ``start``
+        and ``end`` (perf_counter): from ``start`` to the first collective's
+        entry, between one collective's exit and the next one's entry, and
+        from the last exit to ``end``. The record starts again, empty."""
+        marks = self.phase_marks
+        if marks is None:
+            return [end - start]
+        edges = [start] + marks + [end]
+        out = [edges[i + 1] - edges[i] for i in range(0, len(edges) - 1, 2)]
+        marks.clear()
+        return out
 
 
 class SerialCommunicator(_Timed):
@@ -236,12 +271,22 @@ class MPICommunicator(_Timed):
     def _tic(self) -> float:
         if self.watchdog is not None:
             self.watchdog.enter()
-        return time.perf_counter()
+        now = time.perf_counter()
+        if self.phase_marks is not None:
+            if self._depth == 0:  # (a call inside another is part of it)
+                self.phase_marks.append(now)
+            self._depth += 1
+        return now
 
     def _toc(self, t0: float) -> None:
         if self.watchdog is not None:
             self.watchdog.leave()
-        self.comm_time += time.perf_counter() - t0
+        now = time.perf_counter()
+        self.comm_time += now - t0
+        if self.phase_marks is not None and self._depth > 0:
+            self._depth -= 1
+            if self._depth == 0:
+                self.phase_marks.append(now)
 
     def barrier(self) -> None:
         """Wait for all ranks."""
@@ -510,6 +555,13 @@ class Communicator(Protocol):
     is_parallel: bool
     comm_time: float
     bytes_sent: int
+    phase_marks: list[float] | None
+
+    def start_phases(self) -> None: ...
+
+    def phase(self) -> int: ...
+
+    def take_phases(self, start: float, end: float) -> list[float]: ...
 
     def barrier(self) -> None: ...
 

@@ -1,10 +1,24 @@
-"""Recursive coordinate bisection (RCB), computed with collectives.
+r"""Recursive coordinate bisection (RCB), computed with collectives.
 
 The global box is cut in two along the longest extent of its particles, at
 the coordinate where the particle weight splits in proportion to the number
 of ranks on each side (``floor(P/2)`` and ``ceil(P/2)``); each half is cut
 again, until every part has one rank (Berger & Bokhari 1987, "A partitioning
 strategy for nonuniform problems on multiprocessors").
+
+Each particle may carry several weights, one per *phase* of the work
+between two of a step's sync points (``(n, K)`` weights): every rank waits at
+each sync point for the slowest rank of that phase, so what a cut should
+minimise is the sum over the phases of each phase's slowest part, not the
+slowest part's total. A cut then minimises the sum over the phases of
+:math:`|W_k^{\mathrm{left}} - f\,W_k|` (the left part's weight of phase
+:math:`k` against its share :math:`f` of the node's), which on two parts is
+that sum of maxima exactly: the phases' imbalances no longer cancel over the
+step. One cut cannot balance every phase when the phases' weights lie
+differently in space; the sum is then least at a balance point of the
+phases that carry the most weight near the cut (a weighted median), and it is
+never larger than at the cut that balances the total (with one phase the
+same cut as before).
 
 The weighted median of each cut is found by narrowing a bracket with
 histograms: every rank bins its own particles, one ``allreduce`` adds the
@@ -56,7 +70,8 @@ class Decomposition:
     depth
         Number of cut levels.
     part_weights
-        ``(nparts,)`` total weight each part received.
+        ``(nparts,)`` total weight each part received, ``(nparts, K)`` with
+        weights of ``K`` phases.
     """
 
     dim: int
@@ -78,11 +93,14 @@ class Decomposition:
 
     @property
     def imbalance(self) -> float:
-        """``max/mean - 1`` of :attr:`part_weights` (0 when there is no weight)."""
+        """``max/mean - 1`` of :attr:`part_weights` (0 when there is no
+        weight); with phases' weights, the sum over the phases of each
+        phase's largest part over the sum of their means, less 1 (see
+        :func:`phase_imbalance`)."""
         w = self.part_weights
-        if w is None or w.sum() <= 0:
+        if w is None:
             return 0.0
-        return float(w.max() / w.mean() - 1.0)
+        return phase_imbalance(w)
 
     def owner_of(self, positions: Any) -> np.ndarray:
         """The owning rank of each point.
@@ -123,6 +141,23 @@ class Decomposition:
         return self.lo[rank].copy(), self.hi[rank].copy()
 
 
+def phase_imbalance(loads: Any) -> float:
+    """The time a step loses at its sync points to the imbalance of its
+    phases, relative to a balanced step: ``sum_k max_r L[r, k] / sum_k
+    mean_r L[r, k] - 1`` for the loads ``L`` of ``P`` parts (rows) in ``K``
+    phases (columns; one phase: a 1-D ``L``, and this is ``max/mean - 1``).
+    0 when there is no load."""
+    L = np.asarray(loads, dtype=np.float64)
+    if L.ndim == 1:
+        L = L.reshape(-1, 1)
+    if L.size == 0:
+        return 0.0
+    mean = float(L.mean(axis=0).sum())
+    if mean <= 0:
+        return 0.0
+    return float(L.max(axis=0).sum()) / mean - 1.0
+
+
 def _as_positions(positions: Any, dim: int, where: str) -> np.ndarray:
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim == 1 and dim == 1:
@@ -150,7 +185,8 @@ def recursive_coordinate_bisection(comm: Communicator, positions: Any, dim: int,
     dim
         1, 2 or 3.
     weights
-        ``(n,)`` non-negative cost of each particle; 1 each when None.
+        ``(n,)`` non-negative cost of each particle, or ``(n, K)``: its cost
+        in each of ``K`` phases (see the module docstring); 1 each when None.
     nparts
         Number of parts; ``comm.size`` when None.
     domain
@@ -169,11 +205,18 @@ def recursive_coordinate_bisection(comm: Communicator, positions: Any, dim: int,
     n = pos.shape[0]
     if weights is None:
         w = np.broadcast_to(1.0, (n,))  # (one each: no memory)
+        columns = [w]
     else:
-        w = np.asarray(weights, dtype=np.float64).ravel()
-        if w.size != n:
-            raise ValueError(f"recursive_coordinate_bisection: {w.size} weights for "
-                             f"{n} particles")
+        w = np.asarray(weights, dtype=np.float64)
+        if w.ndim == 2 and w.shape[0] == n and w.shape[1] >= 1:
+            # (each phase's column contiguous: the histograms bin by column)
+            columns = [np.ascontiguousarray(w[:, k]) for k in range(w.shape[1])]
+        else:
+            w = w.ravel()
+            if w.size != n:
+                raise ValueError(f"recursive_coordinate_bisection: {w.size} weights for "
+                                 f"{n} particles (expected ({n},) or ({n}, K))")
+            columns = [w]
         if not np.all(np.isfinite(w) & (w >= 0)):
             raise ValueError("recursive_coordinate_bisection: weights must be finite "
                              "and non-negative")
@@ -204,7 +247,7 @@ def recursive_coordinate_bisection(comm: Communicator, positions: Any, dim: int,
         if not active:
             break
         depth += 1
-        axis, cut = _cut_level(comm, tree, active, pos, w, pnode, bins, max_iter, tol,
+        axis, cut = _cut_level(comm, tree, active, pos, columns, pnode, bins, max_iter, tol,
                                root_extent=ext if depth == 1 else None)
         children = tree.split(active, axis, cut)
         # Move each particle of a split node to its child.
@@ -225,8 +268,11 @@ def recursive_coordinate_bisection(comm: Communicator, positions: Any, dim: int,
         level = children.ravel().tolist()
     dec = tree.result(per.periodic, depth)
     # (each particle's leaf is its owner: what owner_of(pos) would find again)
-    dec.part_weights = comm.allreduce(np.bincount(dec.leaf[pnode], weights=w, minlength=P)
-                                      .astype(np.float64), "sum")
+    owners = dec.leaf[pnode]
+    parts = np.stack([np.bincount(owners, weights=c, minlength=P).astype(np.float64)
+                      for c in columns], axis=1)
+    parts = comm.allreduce(parts, "sum")
+    dec.part_weights = parts[:, 0].copy() if len(columns) == 1 else parts
     return dec
 
 
@@ -302,12 +348,12 @@ class _Tree:
 
 
 def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarray,
-               w: np.ndarray, pnode: np.ndarray, bins: int, max_iter: int,
+               columns: list[np.ndarray], pnode: np.ndarray, bins: int, max_iter: int,
                tol: float, root_extent: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
     """Axis and cut coordinate of every node in ``active``, found together
     (``root_extent``: at the root, the min and -max of each coordinate over
-    all ranks, known already)."""
+    all ranks, known already; ``columns``: the weights of each phase)."""
     dim = tree.dim
     m = len(active)
     if root_extent is not None:
@@ -357,40 +403,53 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
     b = np.where(has, pmax[rows, axis], mid)
     frac = np.array([(tree.nranks[k] // 2) / tree.nranks[k] for k in active])
 
+    nk = len(columns)
     best_err = np.full(m, np.inf)
     best_cut = a.copy()
     done = ~(b > a)
-    target = np.zeros(m)
+    target = np.zeros((m, nk))
     total = np.zeros(m)
     # Each step bins only the candidates, the particles that can lie in the
     # node's bracket [a, b): those of the bin the previous step chose; the
     # weight below the bracket is known from that step's sums.
-    below = np.zeros(m)
+    below = np.zeros((m, nk))
     cand, cnid = sel, nid
     for it in range(max_iter):
         width = (b - a) / bins
-        hist, k = _histogram(pos, w, cand, cnid, axis, a, width, bins, m)
+        hist, k = _phase_histograms(pos, columns, cand, cnid, axis, a, width, bins, m)
         hist = comm.allreduce(hist, "sum")
-        # cum[:, j] = weight with coordinate < a + j * width, j = 0..bins.
-        cum = below[:, None] + np.cumsum(hist, axis=1)[:, :bins + 1]
+        # cum[:, p, j] = weight of phase p with coordinate < a + j * width,
+        # j = 0..bins.
+        cum = below[:, :, None] + np.cumsum(hist, axis=2)[:, :, :bins + 1]
         if it == 0:
-            total = hist.sum(axis=1)
-            target = frac * total
+            target = frac[:, None] * hist.sum(axis=2)
+            total = hist.sum(axis=(1, 2))
             done |= total <= 0
-        err = np.abs(cum - target[:, None])
+        # The cut's error: the sum over the phases of each phase's miss of
+        # its target (one phase: the miss of the total).
+        err = np.abs(cum - target[:, :, None]).sum(axis=1)
         j = np.argmin(err, axis=1)
         e = err[rows, j]
         better = (e < best_err) & ~done
         best_err = np.where(better, e, best_err)
         best_cut = np.where(better, a + j * width, best_cut)
-        # The bin where the cumulative weight crosses the target.
-        jj = np.sum(cum <= target[:, None], axis=1) - 1
+        span = 1
+        if nk == 1:
+            # The bin where the cumulative weight crosses the target.
+            jj = np.sum(cum[:, 0] <= target[:, :1], axis=1) - 1
+        else:
+            # The phases' targets lie at different cuts: the least error is
+            # between the best edge's neighbours (the two bins around it;
+            # the edges' errors are kept, so the cut is never worse than
+            # the best edge seen).
+            jj = np.clip(j - 1, 0, bins - 2)
+            span = 2
         done |= (best_err <= tol * total) | (jj >= bins) | (jj < 0)
         if done.all():
             break
         jj = np.clip(jj, 0, bins - 1)
-        na, nb = a + jj * width, a + (jj + 1) * width
-        below = np.where(done, below, cum[rows, jj])
+        na, nb = a + jj * width, a + (jj + span) * width
+        below = np.where(done[:, None], below, cum[rows, :, jj])
         a = np.where(done, a, na)
         b = np.where(done, b, nb)
         done |= ~(b > a)
@@ -400,8 +459,8 @@ def _cut_level(comm: Communicator, tree: _Tree, active: list[int], pos: np.ndarr
         # particles of one coordinate only there (a lattice's column): no
         # narrowing splits them, and the bin's edges, weighed already, are
         # the best cuts (a bracket that never splits ran to max_iter).
-        single = ~done & (np.count_nonzero(hist[:, 1:bins + 1], axis=1) == 1)
-        cand, cnid = _in_chosen_bin(cand, cnid, k, np.where(done, -2, jj))
+        single = ~done & (np.count_nonzero(hist[:, :, 1:bins + 1].sum(axis=1), axis=1) == 1)
+        cand, cnid = _in_chosen_bin(cand, cnid, k, np.where(done, -2, jj), span)
         if single.any():
             done |= single & _one_coordinate(comm, pos, cand, cnid, axis, m)
             if done.all():
@@ -455,6 +514,26 @@ def _coordinates(pos: np.ndarray, rows: np.ndarray, axes: np.ndarray) -> np.ndar
     return pos[rows, axes]
 
 
+def _phase_histograms(pos: np.ndarray, columns: list[np.ndarray], sel: np.ndarray,
+                      nid: np.ndarray, axis: np.ndarray, a: np.ndarray, width: np.ndarray,
+                      bins: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(m, K, bins + 2)`` histograms of the ``K`` phases' weights
+    ``columns`` (:func:`_histogram` of each, the particles binned once), and
+    the bin of each particle."""
+    first, kinds = _histogram(pos, columns[0], sel, nid, axis, a, width, bins, m)
+    out = np.empty((m, len(columns), bins + 2))
+    out[:, 0] = first
+    for c, w in enumerate(columns[1:], start=1):
+        hist = np.zeros(m * (bins + 2))
+        for lo in range(0, sel.size, HISTOGRAM_CHUNK):
+            s, q = sel[lo:lo + HISTOGRAM_CHUNK], nid[lo:lo + HISTOGRAM_CHUNK]
+            k = kinds[lo:lo + HISTOGRAM_CHUNK].astype(np.int64)
+            hist += np.bincount(q * (bins + 2) + k + 1, weights=w[s],
+                                minlength=m * (bins + 2))
+        out[:, c] = hist.reshape(m, bins + 2)
+    return out, kinds
+
+
 def _histogram(pos: np.ndarray, w: np.ndarray, sel: np.ndarray, nid: np.ndarray,
                axis: np.ndarray, a: np.ndarray, width: np.ndarray, bins: int,
                m: int) -> tuple[np.ndarray, np.ndarray]:
@@ -499,13 +578,20 @@ def _histogram(pos: np.ndarray, w: np.ndarray, sel: np.ndarray, nid: np.ndarray,
 
 
 def _in_chosen_bin(sel: np.ndarray, nid: np.ndarray, kinds: np.ndarray,
-                   chosen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                   chosen: np.ndarray, span: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """The particles of ``sel`` (of nodes ``nid``, in bins ``kinds``) that lie
-    in their node's ``chosen`` bin (-2: none), in pieces."""
+    in their node's ``chosen`` bin (-2: none) or the ``span - 1`` bins after
+    it, in pieces."""
     keep = []
     for lo in range(0, sel.size, HISTOGRAM_CHUNK):
         q = nid[lo:lo + HISTOGRAM_CHUNK]
-        keep.append(lo + np.flatnonzero(kinds[lo:lo + HISTOGRAM_CHUNK] == chosen[q]))
+        kind = kinds[lo:lo + HISTOGRAM_CHUNK]
+        if span == 1:
+            keep.append(lo + np.flatnonzero(kind == chosen[q]))
+        else:
+            first = chosen[q]
+            keep.append(lo + np.flatnonzero((kind >= first) & (kind < first + span)
+                                            & (first >= 0)))
     idx = np.concatenate(keep) if keep else np.zeros(0, dtype=np.int64)
     return sel[idx], nid[idx]
 

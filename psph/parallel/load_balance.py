@@ -69,6 +69,20 @@ The policy, in the order it applies:
    whatever the window it was measured over. ``early_interval=0`` keeps
    every check on the interval.
 
+5. The step's *phases* (its work between two collectives, which the solver
+   hands over with the passes each ran in) are weighed apart: every rank
+   waits at each collective for the slowest rank of the phase before it,
+   so a step whose totals are balanced still loses the phases' imbalances
+   when they lie in opposite directions (with Adami walls on 2 ranks, the
+   fluid's stages and the walls' pressure against the fluid's pair work).
+   The measured imbalance is then the phases' (the sum over the phases of
+   their slowest rank's seconds, over the sum of their means, less 1:
+   :func:`psph.parallel.decomposition.phase_imbalance`, never less than the
+   totals'), and a rebalance's weights are the cost model's per phase,
+   each phase scaled to its measured seconds (:func:`scale_phases`), for a
+   cut that minimises the sum of the phases' maxima. The steps of the most
+   common number of phases count (a step with a halo rebuild has more).
+
 In *deterministic* mode the measured seconds are ignored: every check and
 every weight comes from the cost model, so repeated runs on the same rank
 count decompose identically and give bitwise equal results; a rank slowed
@@ -81,11 +95,12 @@ import logging
 import math
 import os
 import time
-from typing import Callable, Mapping
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
 from .communicator import Communicator
+from .decomposition import phase_imbalance
 
 logger = logging.getLogger("psph.parallel")
 
@@ -190,6 +205,46 @@ def calibrate(costs: Weights, seconds: Mapping[str, float],
     return out
 
 
+def scale_phases(weights: Weights, seconds: np.ndarray, comm: Communicator
+                 ) -> dict[str, np.ndarray]:
+    """Scale each phase's column of the per-phase weights (seconds,
+    calibrated per array) to the phase's measured seconds, so that work
+    outside the compiled passes (the skin test, the packing, the Python
+    between the passes) weighs in the phase it falls in, spread as the
+    phase's compiled work is.
+
+    Parameters
+    ----------
+    weights
+        Array name -> ``(n, K)`` weights of this rank's particles.
+    seconds
+        ``(K,)`` this rank's measured seconds of each phase, over the same
+        steps as the weights.
+    comm
+        The communicator (the scales come from the sums over all ranks;
+        collective).
+
+    Returns
+    -------
+    dict
+        The weights with column ``k`` scaled by the phase's measured seconds
+        over its weights (summed over the ranks); a phase without weight or
+        measured seconds keeps its column.
+    """
+    seconds = np.asarray(seconds, dtype=float)
+    k = seconds.size
+    local = np.zeros(2 * k)
+    for w in weights.values():
+        if w.size:
+            local[:k] += w.sum(axis=0)
+    local[k:] = seconds
+    total = np.asarray(comm.allreduce(local, "sum"), dtype=float)
+    model, measured = total[:k], total[k:]
+    scale = np.where((model > 0) & (measured > 0), measured / np.where(model > 0, model, 1.0),
+                     1.0)
+    return {name: w * scale for name, w in weights.items()}
+
+
 class LoadBalancer:
     """Decides when and by what weights particles are rebalanced.
 
@@ -267,7 +322,7 @@ class LoadBalancer:
                        persistence=persistence, deterministic=deterministic,
                        fine_threshold=fine_threshold, payback_checks=payback_checks,
                        early_interval=early_interval, early_checks=early_checks)
-        self._cost_model: Callable[[], Weights] | None = None
+        self._cost_model: Callable[..., Weights] | None = None
         self._rebalance: Callable[[Weights], None] | None = None
         self._seconds: dict[str, float] = {}
         self._busy = 0.0
@@ -275,6 +330,11 @@ class LoadBalancer:
         #: the busy seconds of each step since the last check (their spread
         #: is the noise of the window's load)
         self._busy_each: list[float] = []
+        #: the phases' seconds of the window's steps, by their number of
+        #: phases: [per-phase sums, steps, the passes' phases of the latest]
+        self._phase_windows: dict[int, list] = {}
+        #: the phases' seconds of the last measured check (ranks x phases), or None
+        self.last_phase_loads: np.ndarray | None = None
         #: the clock of this thread's seconds waiting for a core (True: the
         #: run-queue clock, opened by the thread that sets the cost model)
         self._queue_clock_setting = queue_clock
@@ -360,10 +420,12 @@ class LoadBalancer:
                         before, after, self.threshold)
 
     # -- balancing by cost ------------------------------------------------------
-    def use_cost_model(self, cost_model: Callable[[], Weights],
+    def use_cost_model(self, cost_model: Callable[..., Weights],
                        rebalance: Callable[[Weights], None]) -> None:
         """Balance by cost: ``cost_model()`` returns this rank's per-particle
-        costs as the particles are now, ``rebalance(weights)`` decomposes by
+        costs as the particles are now (``cost_model(phases=..., nphases=K)``
+        their ``(n, K)`` costs per phase, when the solver hands the phases
+        over: :meth:`after_step`), ``rebalance(weights)`` decomposes by
         them (collective)."""
         self._cost_model = cost_model
         self._rebalance = rebalance
@@ -374,6 +436,7 @@ class LoadBalancer:
         self._seconds = {}
         self._busy, self._busy_steps = 0.0, 0
         self._busy_each = []
+        self._phase_windows = {}
         if self._queue_clock_setting is True and self.queue_clock is None:
             self.queue_clock = run_queue_clock()
         self._queue_at, self._wall_at = self._queue_now(), self.wall_clock()
@@ -388,16 +451,30 @@ class LoadBalancer:
         the interval is positive): counts are then no measure of load."""
         return self._cost_model is not None and self.interval > 0
 
-    def after_step(self, seconds: Mapping[str, float], busy: float | None = None) -> None:
+    def after_step(self, seconds: Mapping[str, float], busy: float | None = None,
+                   phases: Sequence[float] | None = None,
+                   pass_phases: Mapping[int, Sequence[int]] | None = None) -> None:
         """Take the seconds each array's compiled passes took in one step and,
         optionally, the seconds this rank was busy in it (the whole step
-        without the waits in collectives: the load the checks then measure).
+        without the waits in collectives: the load the checks then measure),
+        the busy seconds of each of its phases (the work between two
+        collectives, in order) and the phases each compiled pass ran in
+        (pass index -> phases): the checks and weights are then the
+        phases' (see the module docstring).
 
         Collective at a check (every rank's step count is the same). A no-op
         on one rank or without a cost model.
         """
         if not self.by_cost or self.comm.size == 1:
             return
+        if phases is not None and len(phases) > 1:
+            entry = self._phase_windows.get(len(phases))
+            if entry is None:
+                entry = self._phase_windows[len(phases)] = [np.zeros(len(phases)), 0, {}]
+            entry[0] += np.asarray(phases, dtype=float)
+            entry[1] += 1
+            if pass_phases:
+                entry[2] = dict(pass_phases)
         for name, value in seconds.items():
             self._seconds[name] = self._seconds.get(name, 0.0) + float(value)
         if busy is not None:
@@ -432,7 +509,19 @@ class LoadBalancer:
         self._seconds = {name: 0.0 for name in self._seconds}
         self._busy, self._busy_steps = 0.0, 0
         self._busy_each = []
+        self._phase_windows = {}
         self._queue_at, self._wall_at = self._queue_now(), self.wall_clock()
+
+    def _plain_phases(self) -> tuple[np.ndarray, int, dict[int, Sequence[int]]] | None:
+        """The window's steps of the most common number of phases (two or
+        more, with the passes' phases known): their per-phase seconds, their
+        count and the phases of the passes; None when there are none. The
+        same choice on every rank (every rank makes the same collectives)."""
+        best = None
+        for _, (sums, steps, passes) in sorted(self._phase_windows.items()):
+            if passes and (best is None or steps > best[1]):
+                best = (sums, steps, passes)
+        return best
 
     def _early(self) -> bool:
         """Whether the next check is an early one (not in deterministic
@@ -475,7 +564,8 @@ class LoadBalancer:
         self.rebalance_seconds = float(self.comm.allreduce(time.perf_counter() - start,
                                                            "max"))
 
-    def check_measured(self, load: float, spread: float, window: int) -> bool:
+    def check_measured(self, load: float, spread: float, window: int,
+                       phase_loads: np.ndarray | None = None) -> bool:
         """Weigh a measured imbalance against what a rebalance costs
         (collective: one allreduce); True when a rebalance is due.
 
@@ -497,14 +587,24 @@ class LoadBalancer:
         fewer) would repay it. With ``payback_checks=0`` no cost is
         weighed: an imbalance over the threshold and beyond its noise is
         due after ``persistence`` checks, a smaller one never.
+
+        ``phase_loads`` (the same length on every rank) are this rank's
+        seconds in each phase of the window's plain steps: the imbalance is
+        then the phases' (:func:`~psph.parallel.decomposition.phase_imbalance`,
+        at least the totals'), and the busiest rank the slowest of the
+        phase that loses the most (in the same allreduce).
         """
         size, rank = self.comm.size, self.comm.rank
-        mine = np.zeros(2 * size)
+        nk = 0 if phase_loads is None else len(phase_loads)
+        mine = np.zeros((2 + nk) * size)
         mine[rank], mine[size + rank] = float(load), float(spread)
+        if nk:
+            mine[2 * size + rank * nk:2 * size + (rank + 1) * nk] = phase_loads
         both = np.asarray(self.comm.allreduce(mine, "sum"), dtype=float)
-        loads, spreads = both[:size], both[size:]
+        loads, spreads = both[:size], both[size:2 * size]
         mean = float(loads.sum()) / size
         self.last_load, self.last_mean = float(load), mean
+        self.last_phase_loads = both[2 * size:].reshape(size, nk) if nk else None
         if mean <= 0:
             value = noise = 0.0
             busiest = size - 1
@@ -513,6 +613,12 @@ class LoadBalancer:
             value, noise = peak / mean - 1.0, float(spreads.max()) / mean
             # (the highest of equals: every rank finds the same one)
             busiest = int(np.flatnonzero(loads >= peak * (1.0 - 1e-12))[-1])
+            phased = self.last_phase_loads
+            if phased is not None and phased.sum() > 0:
+                value = max(value, phase_imbalance(phased))
+                excess = phased.max(axis=0) - phased.mean(axis=0)
+                worst = phased[:, int(np.argmax(excess))]
+                busiest = int(np.flatnonzero(worst >= worst.max() * (1.0 - 1e-12))[-1])
         self._busiest = busiest
         self.last_imbalance, self.last_noise = value, noise
         self.floor = min(self.floor, value)
@@ -581,11 +687,20 @@ class LoadBalancer:
             mine = self._busy * share
             spread = self._window_spread()
         else:
-            mine, spread = sum(self._seconds.values()), 0.0
-        if not self.check_measured(mine, spread, window):
+            mine, spread, share = sum(self._seconds.values()), 0.0, 1.0
+        plain = self._plain_phases()
+        phase_loads = plain[0] * share if plain is not None else None
+        if not self.check_measured(mine, spread, window, phase_loads):
             return
         start = time.perf_counter()
-        weights = calibrate(self._costs(), self._seconds, self.comm)
+        if plain is not None and self._cost_model is not None:
+            costs = self._cost_model(phases=plain[2], nphases=len(plain[0]))
+            weights = calibrate(costs, self._seconds, self.comm)
+            # (the phases' seconds per step, to the window's steps)
+            per_window = plain[0] * share * (window / max(plain[1], 1))
+            weights = scale_phases(weights, per_window, self.comm)
+        else:
+            weights = calibrate(self._costs(), self._seconds, self.comm)
         predicted = sum(float(w.sum()) for w in weights.values())
         if predicted > 0 and mine > 0:
             # This rank's speed: its measured seconds over the model's

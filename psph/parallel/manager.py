@@ -307,14 +307,20 @@ class ParallelManager:
         """The per-particle weights given for the real particles of ``pa``
         (the array's weight when none are given), checked."""
         n = pa.num_real_particles
+        # (per-phase weights, (n, K), in every array named: see
+        # psph.parallel.decomposition)
+        phases = max((np.shape(v)[1] for v in weights.values() if np.ndim(v) == 2),
+                     default=0)
         w = weights.get(pa.name)
         if w is None:
-            return np.full(n, self.array_weights.get(pa.name, 1.0))
+            weight = self.array_weights.get(pa.name, 1.0)
+            return np.full((n, phases), weight / phases) if phases else np.full(n, weight)
         w = np.asarray(w, dtype=float)
-        if w.shape != (n,):
+        if w.shape != ((n, phases) if phases else (n,)):
             raise ValueError(f"ParallelManager.update: the weights of ParticleArray "
-                             f"{pa.name!r} have shape {w.shape}, expected ({n},) (one "
-                             "per real particle)")
+                             f"{pa.name!r} have shape {w.shape}, expected "
+                             f"{(n, phases) if phases else (n,)} (one per real particle"
+                             f"{', one column per phase' if phases else ''})")
         if not np.all(np.isfinite(w)) or (n and w.min() < 0):
             raise ValueError(f"ParallelManager.update: the weights of ParticleArray "
                              f"{pa.name!r} must be finite and non-negative")
@@ -601,8 +607,11 @@ class ParallelManager:
         ----------
         weights
             Optional per-particle costs, name -> one value per real particle
-            of the array as it is now (an array not named weighs its array
-            weight); the bisection then balances their sums.
+            of the array as it is now, or ``(n, K)``: its costs in each of
+            ``K`` phases of a step (an array not named weighs its array
+            weight, spread evenly over the phases); the bisection then
+            balances their sums (per phase: see
+            :mod:`psph.parallel.decomposition`).
         cost
             Optional measured load of this rank (e.g. seconds of computing),
             spread over its particles by their array weights; ignored when

@@ -32,7 +32,7 @@ import os
 import sys
 import time
 import zlib
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -895,11 +895,21 @@ class Solver:
         # no step's: the balancer's first step would have counted them
         ae.take_pass_seconds()
         comm = self.comm
+        # The balancer weighs the step's phases (its work between two
+        # collectives) apart when it measures: each rank waits at each
+        # collective for the slowest of that phase.
+        phased = self._balances_phases()
+        if phased:
+            comm.start_phases()
+            ae.phase_counter = comm.phase
+        ae.take_pass_phases()
         while not self._done():
             if self.pre_step_callbacks:
                 run_callbacks(self.pre_step_callbacks, self.particles, self)
             # The step's own work, waits in collectives left out, is the
             # load the balancer measures.
+            if phased:
+                comm.start_phases()
             step_start, comm_start = time.perf_counter(), comm.comm_time
             dt = self._step_size()
             previous_t = self.t
@@ -910,8 +920,14 @@ class Solver:
             nsteps += 1
             self.update_particle_time()
             self.check_health(remove_leaving=True)
-            busy = time.perf_counter() - step_start - (comm.comm_time - comm_start)
-            self.load_balancer.after_step(ae.take_pass_seconds(), busy)
+            end = time.perf_counter()
+            busy = end - step_start - (comm.comm_time - comm_start)
+            if phased:
+                self.load_balancer.after_step(ae.take_pass_seconds(), busy,
+                                              comm.take_phases(step_start, end),
+                                              ae.take_pass_phases())
+            else:
+                self.load_balancer.after_step(ae.take_pass_seconds(), busy)
             if self.memory_trim_interval > 0 and \
                     self.iteration % self.memory_trim_interval == 0:
                 release_free_memory()
@@ -926,6 +942,9 @@ class Solver:
                 just_wrote = True
             if progress is not None:
                 progress.update()
+        if phased:
+            comm.phase_marks = None
+            ae.phase_counter = None
         if not just_wrote:
             self.dump_output()
         self._integ.flush_domain()
@@ -997,16 +1016,28 @@ class Solver:
         for i in range(len(self.particles)):
             self.nnps.spatially_order_particles(i)
 
-    def _particle_costs(self) -> dict[str, np.ndarray]:
+    def _balances_phases(self) -> bool:
+        """Whether the steps hand the balancer their phases (see
+        :meth:`psph.parallel.load_balance.LoadBalancer.after_step`): under
+        MPI when it balances by measured cost."""
+        lb = self.load_balancer
+        return self.parallel_manager is not None and \
+            self.comm.size > 1 and lb.by_cost and not lb.deterministic and \
+            hasattr(self.comm, "start_phases")
+
+    def _particle_costs(self, phases: Mapping[int, Sequence[int]] | None = None,
+                        nphases: int = 1) -> dict[str, np.ndarray]:
         """The cost model's per-particle costs of the particles as they are,
-        for the load balancer. The neighbour search is binned anew only when
+        for the load balancer (per phase with ``phases``: see
+        :meth:`psph.sph.acceleration_eval.AccelerationEval.particle_costs`).
+        The neighbour search is binned anew only when
         the arrays changed since its last binning (a removal, a callback);
         else the step's own binning is counted (the particles have moved
         since by one stage: a model needs no more)."""
         ae = self._ae
         if not ae.nnps_is_current():
             ae.update_nnps()
-        return ae.particle_costs()
+        return ae.particle_costs(phases, nphases)
 
     # -- health ------------------------------------------------------------------------------
     def check_health(self, all_props: bool = False, when: str = "",

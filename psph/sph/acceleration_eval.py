@@ -143,12 +143,17 @@ class AccelerationEval:
         #: seconds spent in compiled passes, per destination array (for load
         #: balancing by measured cost)
         self.pass_seconds: dict[str, float] = {name: 0.0 for name in self.arrays}
+        #: None, or a callable returning the phase of the step the caller is
+        #: in (the collectives made since the step began): each pass then
+        #: notes the phases it ran in (:meth:`take_pass_phases`)
+        self.phase_counter: Callable[[], int] | None = None
+        self._pass_phases: dict[int, set[int]] = {}
         self._binders: dict[str, Any] = {}
         # The runner's pass methods, per group plan or stage, looked up once
         # (for the runner they were taken from: a stand-in runner, as the
         # profiler's, gets its own).
         self._calls_runner: Any = None
-        self._calls: dict[Any, list[tuple[Any, str, Any]]] = {}
+        self._calls: dict[Any, list[tuple[Any, str, Any, int]]] = {}
         self._py_inits: dict[int, list[Any]] = {}
         if build:
             self.build(compile_hook)
@@ -230,6 +235,13 @@ class AccelerationEval:
             self.pass_seconds[name] = 0.0
         return taken
 
+    def take_pass_phases(self) -> dict[int, tuple[int, ...]]:
+        """The phases each pass ran in since the last call (pass index ->
+        phases, in order; empty without a :attr:`phase_counter`)."""
+        taken = {i: tuple(sorted(p)) for i, p in self._pass_phases.items()}
+        self._pass_phases = {}
+        return taken
+
     def update_nnps(self) -> None:
         """Rebuild the neighbour search and take pointers to its cells."""
         if self.nnps is None:
@@ -288,11 +300,14 @@ class AccelerationEval:
             eq.py_initialize(self.arrays[eq.dest], t, dt)
         calls = self._pass_calls(id(gp), gp.passes)
         seconds = self.pass_seconds
+        phase = self.phase_counter
         for it in range(max(1, g.max_iterations)):
-            for run, dest, todo in calls:
+            for run, dest, todo, index in calls:
                 start = perf_counter()
                 run(t, dt)
                 seconds[dest] += perf_counter() - start
+                if phase is not None:
+                    self._note_phase(index, phase())
                 if todo:
                     self._refresh_props(todo)
             for idx in gp.reducers:
@@ -344,8 +359,17 @@ class AccelerationEval:
                     self._converged(equations, it):
                 break
 
-    def _pass_calls(self, key: Any, passes: Sequence[Any]) -> list[tuple[Any, str, Any]]:
-        """``(runner method, destination, refreshes after it)`` of each pass."""
+    def _note_phase(self, index: int, phase: int) -> None:
+        seen = self._pass_phases.get(index)
+        if seen is None:
+            self._pass_phases[index] = {phase}
+        else:
+            seen.add(phase)
+
+    def _pass_calls(self, key: Any, passes: Sequence[Any]
+                    ) -> list[tuple[Any, str, Any, int]]:
+        """``(runner method, destination, refreshes after it, pass index)``
+        of each pass."""
         runner = self.runner
         if runner is not self._calls_runner:
             self._calls_runner, self._calls = runner, {}
@@ -353,7 +377,7 @@ class AccelerationEval:
         if calls is None:
             calls = self._calls[key] = [
                 (_named_call(getattr(runner, p.name), self._describe(p)), p.dest,
-                 self.plan.refreshes.get(p.index)) for p in passes]
+                 self.plan.refreshes.get(p.index), p.index) for p in passes]
         return calls
 
     def _describe(self, p: Any) -> str:
@@ -376,11 +400,16 @@ class AccelerationEval:
                 for name, props in todo.items():
                     self.halo.refresh(name, props)
 
-    def particle_costs(self) -> dict[str, np.ndarray]:
+    def particle_costs(self, phases: Mapping[int, Sequence[int]] | None = None,
+                       nphases: int = 1) -> dict[str, np.ndarray]:
         """Model cost of every real particle in one evaluation, per array, in
         neighbour visits (see :mod:`psph.sph.cost_model`); uses the
-        neighbour search as binned at its last update."""
-        return cost_model.particle_costs(self.plan, self.arrays, self.nnps, self._nnps_index)
+        neighbour search as binned at its last update. With ``phases``
+        (pass index -> the step's phases it runs in, as
+        :meth:`take_pass_phases` gives them) the costs are ``(n, nphases)``:
+        each pass's in the columns of its phases."""
+        return cost_model.particle_costs(self.plan, self.arrays, self.nnps, self._nnps_index,
+                                         phases=phases, nphases=nphases)
 
     def run_stage(self, stage: str, t: float, dt: float) -> None:
         """Run a compiled stepper stage (``initialize``, ``stage1``...) on the
@@ -394,7 +423,10 @@ class AccelerationEval:
             self._params_set = True
         self.bind()
         seconds = self.pass_seconds
-        for run, dest, _ in self._pass_calls(stage, self.plan.stages.get(stage, [])):
+        phase = self.phase_counter
+        for run, dest, _, index in self._pass_calls(stage, self.plan.stages.get(stage, [])):
             start = perf_counter()
             run(t, dt)
             seconds[dest] += perf_counter() - start
+            if phase is not None:
+                self._note_phase(index, phase())

@@ -28,17 +28,26 @@ On the dam break at dx = 0.01 (2 ranks, this machine) the fluid's
 neighbour pass took 17.3 and 17.4 ns per neighbour on the two ranks in one
 run and 17.4 and 17.2 in another, while its time per candidate differed by
 up to 3 % between the ranks: the neighbour count is the better measure.
+
+Under MPI a step's work is cut into *phases* by its collectives (the time
+step's reduction, the domain update, a refresh inside the evaluation), and
+every rank waits at each for the slowest of that phase. Given the phases
+each pass runs in, :func:`particle_costs` gives each particle's cost per
+phase, :math:`c_{i,k}`: the sum above over the passes that run in phase
+:math:`k` (a pass run in two phases, as in a two-evaluation integrator,
+counts in both).
 """
 
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from ..base.particle_array import ParticleArray
 from ..base.protocols import NeighbourSearch
 from ..codegen.plan import ModulePlan
+from ..codegen.plan import Pass as ModulePlanPass
 
 #: cost of locating one cell stencil (the loop set-up per destination
 #: particle and source), in neighbours
@@ -51,8 +60,11 @@ PARTICLE_COST = 0.2
 
 def particle_costs(plan: ModulePlan, arrays: Mapping[str, ParticleArray],
                    nnps: NeighbourSearch | None,
-                   nnps_index: Mapping[str, int]) -> dict[str, np.ndarray]:
-    """The model cost :math:`c_i` of every real particle, per array.
+                   nnps_index: Mapping[str, int],
+                   phases: Mapping[int, Sequence[int]] | None = None,
+                   nphases: int = 1) -> dict[str, np.ndarray]:
+    """The model cost :math:`c_i` of every real particle, per array (per
+    phase with ``phases``).
 
     Parameters
     ----------
@@ -65,26 +77,54 @@ def particle_costs(plan: ModulePlan, arrays: Mapping[str, ParticleArray],
         None when no pass has neighbours.
     nnps_index
         Array name -> index of the array in ``nnps``.
+    phases
+        None, or pass index -> the phases (``0 .. nphases - 1``) of a step
+        the pass runs in; a pass not named (it did not run) then costs
+        nothing.
+    nphases
+        The number of phases (with ``phases``).
 
     Returns
     -------
     dict
-        Array name -> float64 array, one value per real particle.
+        Array name -> float64 array, one value per real particle; with
+        ``phases``, ``(n, nphases)``.
     """
-    costs = {name: np.zeros(pa.num_real_particles) for name, pa in arrays.items()}
-    for p in plan.passes:  # the evaluation's passes and the integrator stages
-        c = costs.get(p.dest)
-        if c is None or c.size == 0:
+    if phases is None:
+        costs = {name: np.zeros(pa.num_real_particles) for name, pa in arrays.items()}
+        for p in plan.passes:  # the evaluation's passes and the integrator stages
+            c = costs.get(p.dest)
+            if c is not None and c.size:
+                _add_pass_cost(c, p, nnps, nnps_index)
+        return costs
+    if nphases < 1 or any(not 0 <= k < nphases for ks in phases.values() for k in ks):
+        raise ValueError(f"particle_costs: the passes' phases {dict(phases)} do not lie "
+                         f"in 0..{nphases - 1}")
+    out = {name: np.zeros((pa.num_real_particles, nphases)) for name, pa in arrays.items()}
+    for p in plan.passes:
+        where = phases.get(p.index)
+        c = out.get(p.dest)
+        if not where or c is None or not c.size:
             continue
-        n = c.size
-        if p.kind != "neighbours":
-            c += PARTICLE_COST
-            continue
-        c += STENCIL_COST * len(p.sources)
-        if nnps is None:
-            continue
-        for loop in p.sources:
-            src, dst = nnps_index[loop.source], nnps_index[p.dest]
-            c += nnps.count_neighbors(src, dst)[:n]
-            c += CANDIDATE_COST * nnps.count_candidates(src, dst)[:n]
-    return costs
+        one = np.zeros(c.shape[0])
+        _add_pass_cost(one, p, nnps, nnps_index)
+        for k in where:
+            c[:, k] += one
+    return out
+
+
+def _add_pass_cost(c: np.ndarray, p: ModulePlanPass, nnps: NeighbourSearch | None,
+                   nnps_index: Mapping[str, int]) -> None:
+    """Add pass ``p``'s model cost of each particle to ``c`` (its
+    destination's real particles)."""
+    n = c.size
+    if p.kind != "neighbours":
+        c += PARTICLE_COST
+        return
+    c += STENCIL_COST * len(p.sources)
+    if nnps is None:
+        return
+    for loop in p.sources:
+        src, dst = nnps_index[loop.source], nnps_index[p.dest]
+        c += nnps.count_neighbors(src, dst)[:n]
+        c += CANDIDATE_COST * nnps.count_candidates(src, dst)[:n]
