@@ -569,7 +569,7 @@ def test_opposite_phase_imbalances_are_corrected_with_phase_weights():
         lb = LoadBalancer(comm, threshold=0.1, interval=50, persistence=2, queue_clock=False)
         asked, weights = [], []
 
-        def model(phases=None, nphases=1):
+        def model(phases=None, nphases=1, asked=asked):
             asked.append((phases, nphases))
             return {"a": np.ones((10, nphases)) if phases is not None else np.ones(10)}
 

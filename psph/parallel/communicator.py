@@ -109,7 +109,10 @@ class _Timed:
 
     def start_phases(self) -> None:
         """Record the collectives' clocks from now on (see :meth:`take_phases`)."""
-        self.phase_marks = []
+        if self.phase_marks is None:
+            self.phase_marks = []
+        else:
+            self.phase_marks.clear()
         self._depth = 0
 
     def phase(self) -> int:
@@ -126,8 +129,9 @@ class _Timed:
         marks = self.phase_marks
         if marks is None:
             return [end - start]
-        edges = [start] + marks + [end]
-        out = [edges[i + 1] - edges[i] for i in range(0, len(edges) - 1, 2)]
+        out = [end - start] if not marks else \
+            [marks[0] - start] + [marks[i + 1] - marks[i] for i in range(1, len(marks) - 1, 2)] \
+            + [end - marks[-1]]
         marks.clear()
         return out
 

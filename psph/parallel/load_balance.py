@@ -470,8 +470,10 @@ class LoadBalancer:
         if phases is not None and len(phases) > 1:
             entry = self._phase_windows.get(len(phases))
             if entry is None:
-                entry = self._phase_windows[len(phases)] = [np.zeros(len(phases)), 0, {}]
-            entry[0] += np.asarray(phases, dtype=float)
+                entry = self._phase_windows[len(phases)] = [[0.0] * len(phases), 0, {}]
+            sums = entry[0]
+            for k, value in enumerate(phases):  # (a few phases: no numpy)
+                sums[k] += value
             entry[1] += 1
             if pass_phases:
                 entry[2] = dict(pass_phases)
@@ -512,6 +514,15 @@ class LoadBalancer:
         self._phase_windows = {}
         self._queue_at, self._wall_at = self._queue_now(), self.wall_clock()
 
+    @property
+    def wants_pass_phases(self) -> bool:
+        """Whether the next step should note the phases its passes run in
+        (:meth:`after_step`'s ``pass_phases``): until the window holds them
+        for every number of phases its steps had (they are the same from
+        step to step; noting them costs some microseconds a step)."""
+        windows = self._phase_windows
+        return not windows or any(not entry[2] for entry in windows.values())
+
     def _plain_phases(self) -> tuple[np.ndarray, int, dict[int, Sequence[int]]] | None:
         """The window's steps of the most common number of phases (two or
         more, with the passes' phases known): their per-phase seconds, their
@@ -520,7 +531,7 @@ class LoadBalancer:
         best = None
         for _, (sums, steps, passes) in sorted(self._phase_windows.items()):
             if passes and (best is None or steps > best[1]):
-                best = (sums, steps, passes)
+                best = (np.asarray(sums, dtype=float), steps, passes)
         return best
 
     def _early(self) -> bool:

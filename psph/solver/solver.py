@@ -899,17 +899,21 @@ class Solver:
         # collectives) apart when it measures: each rank waits at each
         # collective for the slowest of that phase.
         phased = self._balances_phases()
+        lb = self.load_balancer
         if phased:
             comm.start_phases()
-            ae.phase_counter = comm.phase
         ae.take_pass_phases()
         while not self._done():
             if self.pre_step_callbacks:
                 run_callbacks(self.pre_step_callbacks, self.particles, self)
             # The step's own work, waits in collectives left out, is the
             # load the balancer measures.
+            noting = False
             if phased:
                 comm.start_phases()
+                # (the passes' phases only while the balancer lacks them)
+                noting = lb.wants_pass_phases
+                ae.phase_counter = comm.phase if noting else None
             step_start, comm_start = time.perf_counter(), comm.comm_time
             dt = self._step_size()
             previous_t = self.t
@@ -923,11 +927,10 @@ class Solver:
             end = time.perf_counter()
             busy = end - step_start - (comm.comm_time - comm_start)
             if phased:
-                self.load_balancer.after_step(ae.take_pass_seconds(), busy,
-                                              comm.take_phases(step_start, end),
-                                              ae.take_pass_phases())
+                lb.after_step(ae.take_pass_seconds(), busy, comm.take_phases(step_start, end),
+                              ae.take_pass_phases() if noting else None)
             else:
-                self.load_balancer.after_step(ae.take_pass_seconds(), busy)
+                lb.after_step(ae.take_pass_seconds(), busy)
             if self.memory_trim_interval > 0 and \
                     self.iteration % self.memory_trim_interval == 0:
                 release_free_memory()
