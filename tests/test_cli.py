@@ -219,3 +219,18 @@ def test_plot_of_a_2d_file_is_unchanged_by_the_section_options(run_dir, monkeypa
     assert len(ax.collections[0].get_offsets()) == 4 and ax.get_title() == "t = 1"
     assert main(["plot", str(run_dir / "patch_10.hdf5"), "--section", "0", "-o", out]) == 1
     assert "cut a 3D file" in capsys.readouterr().err
+
+
+def test_plot_colours_every_array_on_the_colour_bar_s_scale(tmp_path, monkeypatch):
+    """With --prop, every array is coloured on one scale, the colour bar's:
+    each scatter scaled its own values, so a wall at p 10-20 and a fluid at
+    p 0-1 showed the same colours, and the bar told the fluid's only."""
+    fluid = get_particle_array(name="fluid", x=[0.0, 0.1], y=[0.0, 0.0], h=0.1, m=1.0,
+                               p=[0.0, 1.0], u=[1.0, 1.0])
+    wall = get_particle_array(name="wall", x=[0.0, 0.1], y=[-0.1, -0.1], h=0.1, m=1.0,
+                              p=[10.0, 20.0])
+    path = str(tmp_path / "two_0.hdf5")
+    io.dump(path, [fluid, wall], {"t": 0.0, "dt": 0.1, "iteration": 0})
+    ax = _drawn(monkeypatch, ["plot", path, "--prop", "p", "-o", str(tmp_path / "t.png")])
+    scales = {c.get_label(): (c.norm.vmin, c.norm.vmax) for c in ax.collections}
+    assert scales == {"fluid": (0.0, 20.0), "wall": (0.0, 20.0)}

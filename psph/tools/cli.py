@@ -57,6 +57,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     from ..solver import io
     data = io.load(args.file)
@@ -82,6 +83,15 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     fig, ax = plt.subplots(figsize=(6, 5))
     sc = None
     projected = view.normal is not None and view.section is None
+    # One colour scale for every array coloured, the colour bar's (each
+    # scatter would scale its own values, and the bar tell the last one's).
+    coloured = [data["arrays"][av.name].get(args.prop)[av.mask] for av in view.arrays
+                if args.prop and args.prop in data["arrays"][av.name].properties]
+    finite = np.concatenate([c[np.isfinite(c)] for c in coloured] or [np.zeros(0)])
+    norm = None
+    if len(finite):
+        from matplotlib.colors import Normalize
+        norm = Normalize(float(np.min(finite)), float(np.max(finite)))
     for av in view.arrays:
         pa = data["arrays"][av.name]
         # Walls under the moving arrays; faint where a projection would
@@ -90,7 +100,8 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         if av.behind and projected:
             style["alpha"] = 0.15
         if args.prop and args.prop in pa.properties:
-            sc = ax.scatter(av.horizontal, av.vertical, c=pa.get(args.prop)[av.mask], **style)
+            sc = ax.scatter(av.horizontal, av.vertical, c=pa.get(args.prop)[av.mask],
+                            norm=norm, **style)
         else:
             ax.scatter(av.horizontal, av.vertical, **style)
     if sc is not None:
