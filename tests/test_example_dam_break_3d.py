@@ -1,6 +1,7 @@
 """The 3D dam break (SPHERIC Test 2) runs as a smoke test and post-processes;
 its sensors and the experiment's figures are where the issue puts them."""
 
+import contextlib
 import json
 import math
 import os
@@ -16,6 +17,17 @@ from example_helpers import run_example as run_script
 
 from psph.solver import io
 from psph.solver.probes import read_probes
+
+
+@contextlib.contextmanager
+def usage_error(capsys, match: str):
+    """The command line is refused as argparse refuses it: status 2 and a
+    message on stderr that matches ``match`` (a scene's ValueError in
+    consume_user_options reads as a usage error, on every rank alike)."""
+    with pytest.raises(SystemExit) as exc:
+        yield
+    assert exc.value.code == 2
+    assert re.search(match, capsys.readouterr().err)
 
 db3d = load_example("dam_break_3d")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -242,7 +254,7 @@ def test_only_the_walls_under_and_beside_the_column_start_under_pressure():
     assert rho[under].min() > 1000.0
 
 
-def test_sensors_average_over_a_face_on_request():
+def test_sensors_average_over_a_face_on_request(capsys):
     """--sensor-diameter: P1-P4 average over a disc on the box's face towards
     the water, P5-P8 over one on its top; a face that would reach below the
     floor is refused."""
@@ -256,7 +268,7 @@ def test_sensors_average_over_a_face_on_request():
     point = db3d.DamBreak3D(fname="x")
     point._parse([])
     assert len({p.name: p for p in point.create_probes().probes}["P1"].points(3)) == 1
-    with pytest.raises(ValueError, match="--sensor-diameter"):
+    with usage_error(capsys, "--sensor-diameter"):
         db3d.DamBreak3D(fname="x")._parse(["--sensor-diameter", "0.05"])
 
 
@@ -290,7 +302,7 @@ def test_a_sensor_is_dry_below_a_tenth_of_what_water_could_fill():
     assert 0.25 < p1 < 0.45
 
 
-def test_adami_walls_are_the_2d_dam_breaks_in_3d():
+def test_adami_walls_are_the_2d_dam_breaks_in_3d(capsys):
     """``--wall adami`` gives dam_break.py's Adami walls with gravity along
     z, the walls among the density diffusion's sources, and the artificial
     viscosity against them through free-slip ghost velocities (it damps
@@ -318,7 +330,7 @@ def test_adami_walls_are_the_2d_dam_breaks_in_3d():
     assert "TaitEOSHGCorrection" in str(dynamic) and "SolidWallPressureBC" not in str(dynamic)
     assert [e for e in dynamic if e[0] == "MomentumEquation"] == [
         ("MomentumEquation", ["fluid"], -db3d.G), ("MomentumEquation", ["boundary"], 0.0)]
-    with pytest.raises(ValueError, match="tensile-correction"):
+    with usage_error(capsys, "tensile-correction"):
         equations("--wall", "adami", "--tensile-correction")
     # --diffusion fourtakas: the hydrostatic correction, same sources, gravity along z
     fourtakas = equations("--diffusion", "fourtakas")
@@ -326,11 +338,11 @@ def test_adami_walls_are_the_2d_dam_breaks_in_3d():
     assert "'DensityDiffusion'" not in str(fourtakas)
     assert [("DensityDiffusion", e[1], None) if e[0] == "DensityDiffusionFourtakas" else e
             for e in fourtakas] == adami  # nothing else changes
-    with pytest.raises(ValueError, match="--diffusion fourtakas"):
+    with usage_error(capsys, "--diffusion fourtakas"):
         equations("--wall", "dynamic", "--diffusion", "fourtakas")
 
 
-def test_no_xsph_with_adami_walls():
+def test_no_xsph_with_adami_walls(capsys):
     """XSPH is off with Adami walls and PySPH's 0.5 with dynamic walls
     (their physics, which bench_3d compares with PySPH); --xsph-eps wins."""
     def eps(*args):
@@ -342,11 +354,11 @@ def test_no_xsph_with_adami_walls():
     assert eps() == [0.0]
     assert eps("--wall", "dynamic") == [0.5]
     assert eps("--xsph-eps", "0.5") == [0.5]
-    with pytest.raises(ValueError, match="--xsph-eps"):
+    with usage_error(capsys, "--xsph-eps"):
         eps("--xsph-eps", "2")
 
 
-def test_the_artificial_viscosity_reaches_the_equations():
+def test_the_artificial_viscosity_reaches_the_equations(capsys):
     """alpha (default 0.25) acts between fluid particles and, with Adami
     walls, against the walls through the ghost velocities; dynamic walls
     push by pressure only; a negative alpha is refused."""
@@ -366,7 +378,7 @@ def test_the_artificial_viscosity_reaches_the_equations():
     assert alphas("--wall", "dynamic") == (0.25, 0.0, {("MomentumEquation", ("fluid",)): 0.25,
                                                        ("MomentumEquation", ("boundary",)): 0.0})
     assert alphas("--alpha", "0.1")[2][("SolidWallArtificialViscosity", ("boundary",))] == 0.1
-    with pytest.raises(ValueError, match="--alpha"):
+    with usage_error(capsys, "--alpha"):
         alphas("--alpha", "-1")
 
 
