@@ -56,6 +56,20 @@ def byte_layout_unit(counts: Sequence[int], displs: Sequence[int]) -> int:
     return unit
 
 
+#: the tag of :meth:`MPICommunicator.ialltoallv_bytes`'s messages (a pair of
+#: ranks' messages of one tag arrive in the order sent, and nothing else of
+#: psph's sends with it)
+_EXCHANGE_TAG = 7320
+
+
+def _pieces(start: int, count: int) -> list[tuple[int, int]]:
+    """``(offset, bytes)`` of the messages that carry ``count`` bytes from
+    ``start``: none for 0, else pieces of at most :data:`MAX_MPI_COUNT`
+    (messages of one source and tag arrive in the order sent)."""
+    step = MAX_MPI_COUNT
+    return [(start + k, min(step, count - k)) for k in range(0, count, step)]
+
+
 def _check_op(op: str) -> None:
     if op not in OPS:
         raise ValueError(f"communicator: unknown reduction {op!r}; use one of {list(OPS)}")
@@ -90,11 +104,50 @@ ByteLayout = Tuple[List[int], List[int]]
 
 
 class _Timed:
-    """Bookkeeping shared by both communicators."""
+    """Bookkeeping shared by both communicators.
+
+    A step's *phases* are its stretches of work between two collectives:
+    every rank waits at each collective for the slowest rank of the phase
+    before it (the load balancer weighs them apart). While
+    :attr:`phase_marks` is a list (:meth:`start_phases`), every outermost
+    collective appends its entry and exit clocks to it.
+    """
 
     def __init__(self) -> None:
         self.comm_time = 0.0
         self.bytes_sent = 0
+        #: the entry and exit clocks of the collectives since
+        #: :meth:`start_phases` (None: not recorded)
+        self.phase_marks: list[float] | None = None
+        self._depth = 0
+
+    def start_phases(self) -> None:
+        """Record the collectives' clocks from now on (see :meth:`take_phases`)."""
+        if self.phase_marks is None:
+            self.phase_marks = []
+        else:
+            self.phase_marks.clear()
+        self._depth = 0
+
+    def phase(self) -> int:
+        """The phase the caller is in: the collectives made since the last
+        :meth:`start_phases` or :meth:`take_phases` (0 when not recording)."""
+        marks = self.phase_marks
+        return len(marks) // 2 if marks is not None else 0
+
+    def take_phases(self, start: float, end: float) -> list[float]:
+        """The seconds of work of each phase between the clocks ``start``
+        and ``end`` (perf_counter): from ``start`` to the first collective's
+        entry, between one collective's exit and the next one's entry, and
+        from the last exit to ``end``. The record starts again, empty."""
+        marks = self.phase_marks
+        if marks is None:
+            return [end - start]
+        out = [end - start] if not marks else \
+            [marks[0] - start] + [marks[i + 1] - marks[i] for i in range(1, len(marks) - 1, 2)] \
+            + [end - marks[-1]]
+        marks.clear()
+        return out
 
 
 class SerialCommunicator(_Timed):
@@ -180,6 +233,19 @@ class SerialCommunicator(_Timed):
                              f"expecting {rc[0]}")
         recvbuf[rd[0]:rd[0] + rc[0]] = sendbuf[sd[0]:sd[0] + sc[0]]
 
+    def ialltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
+                         recvbuf: np.ndarray, recv_layout: ByteLayout) -> Any:
+        """:meth:`alltoallv_bytes`, done at once (nothing to wait for)."""
+        self.alltoallv_bytes(sendbuf, send_layout, recvbuf, recv_layout)
+        return None
+
+    def test_exchange(self, request: Any) -> bool:
+        """True: a serial exchange is complete when posted."""
+        return True
+
+    def wait_exchange(self, request: Any) -> None:
+        """Nothing to wait for."""
+
     def gatherv_flat(self, sendbuf: np.ndarray, root: int = 0,
                      max_bytes: int = GATHER_PIECE_BYTES) -> tuple[np.ndarray, np.ndarray]:
         """Return a copy of ``sendbuf`` and its length."""
@@ -261,12 +327,22 @@ class MPICommunicator(_Timed):
     def _tic(self, collective: bool = True) -> float:
         if self.watchdog is not None:
             self.watchdog.enter(collective)
-        return time.perf_counter()
+        now = time.perf_counter()
+        if self.phase_marks is not None:
+            if self._depth == 0:  # (a call inside another is part of it)
+                self.phase_marks.append(now)
+            self._depth += 1
+        return now
 
     def _toc(self, t0: float) -> None:
         if self.watchdog is not None:
             self.watchdog.leave()
-        self.comm_time += time.perf_counter() - t0
+        now = time.perf_counter()
+        self.comm_time += now - t0
+        if self.phase_marks is not None and self._depth > 0:
+            self._depth -= 1
+            if self._depth == 0:
+                self.phase_marks.append(now)
 
     def barrier(self) -> None:
         """Wait for all ranks."""
@@ -440,11 +516,70 @@ class MPICommunicator(_Timed):
         self.bytes_sent += sum(send_layout[0]) - send_layout[0][self.rank]
         self._toc(t0)
 
+    def ialltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
+                         recvbuf: np.ndarray, recv_layout: ByteLayout) -> Any:
+        """:meth:`alltoallv_bytes` posted, not waited for: the exchange travels
+        while this rank works on, and :meth:`wait_exchange` completes it
+        (until then neither buffer may be touched). Collective: every rank
+        posts it, and waits for it, in the same order among its other
+        collectives. Returns the request.
+
+        Made of point-to-point ``Isend``/``Irecv`` to and from the ranks with
+        bytes to exchange (this rank's own block is copied at once), not
+        ``MPI_Ialltoallv``: MPICH moves a non-blocking collective on only
+        inside MPI calls, so its data would wait for the receiver's wait,
+        whereas a message within the eager limit leaves at its ``Isend``
+        (docs/performance.md, "Two ranks: the walls' refresh overlapped").
+        A block larger than an MPI count goes in pieces
+        (:func:`_pieces`), which both sides cut alike."""
+        t0 = self._tic()
+        (sc, sd), (rc, rd) = send_layout, recv_layout
+        me, comm = self.rank, self.mpi_comm
+        if sc[me] != rc[me]:
+            raise ValueError(f"ialltoallv_bytes: sending {sc[me]} bytes to this rank "
+                             f"but expecting {rc[me]}")
+        byte = self.MPI.BYTE
+        requests: list[Any] = [
+            comm.Irecv([recvbuf[start:start + n], byte], source=q, tag=_EXCHANGE_TAG)
+            for q in range(self.size) if q != me for start, n in _pieces(rd[q], rc[q])]
+        requests += [
+            comm.Isend([sendbuf[start:start + n], byte], dest=q, tag=_EXCHANGE_TAG)
+            for q in range(self.size) if q != me for start, n in _pieces(sd[q], sc[q])]
+        recvbuf[rd[me]:rd[me] + rc[me]] = sendbuf[sd[me]:sd[me] + sc[me]]
+        self.bytes_sent += sum(sc) - sc[self.rank]
+        self._toc(t0)
+        return requests
+
+    def test_exchange(self, request: Any) -> bool:
+        """Whether a posted exchange (:meth:`ialltoallv_bytes`) is complete
+        (``MPI_Testall``, which also lets MPI move it on); local, not counted
+        among the collectives."""
+        return bool(self.MPI.Request.Testall(request))
+
+    def wait_exchange(self, request: Any) -> None:
+        """Complete a posted exchange (:meth:`ialltoallv_bytes`): a wait for
+        the other ranks' messages, timed and watched as a collective."""
+        t0 = self._tic()
+        self.MPI.Request.Waitall(request)
+        self._toc(t0)
+
     def _alltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
                          recvbuf: np.ndarray, recv_layout: ByteLayout) -> None:
         """``Alltoallv`` of bytes, counted in bytes while the counts fit a C
         int, else in a larger unit on either side (:func:`byte_layout_unit`),
         so totals beyond 2**31 bytes pass on MPI-3 libraries too."""
+        args, types = self._byte_arguments(sendbuf, send_layout, recvbuf, recv_layout)
+        try:
+            self.mpi_comm.Alltoallv(*args)
+        finally:
+            for kind in types:
+                kind.Free()
+
+    def _byte_arguments(self, sendbuf: np.ndarray, send_layout: ByteLayout,
+                        recvbuf: np.ndarray, recv_layout: ByteLayout
+                        ) -> tuple[list[Any], list[Any]]:
+        """The buffer arguments of an ``Alltoallv`` of bytes (see
+        :meth:`_alltoallv_bytes`) and the datatypes made for them (to free)."""
         args = []
         types = []
         for buf, (counts, displs) in ((sendbuf, send_layout), (recvbuf, recv_layout)):
@@ -456,11 +591,7 @@ class MPICommunicator(_Timed):
             types.append(kind)
             args.append([buf, ([c // unit for c in counts], [d // unit for d in displs]),
                          kind])
-        try:
-            self.mpi_comm.Alltoallv(*args)
-        finally:
-            for kind in types:
-                kind.Free()
+        return args, types
 
     def gatherv_flat(self, sendbuf: np.ndarray, root: int = 0,
                      max_bytes: int = GATHER_PIECE_BYTES
@@ -545,6 +676,13 @@ class Communicator(Protocol):
     is_parallel: bool
     comm_time: float
     bytes_sent: int
+    phase_marks: list[float] | None
+
+    def start_phases(self) -> None: ...
+
+    def phase(self) -> int: ...
+
+    def take_phases(self, start: float, end: float) -> list[float]: ...
 
     def barrier(self) -> None: ...
 
@@ -568,6 +706,13 @@ class Communicator(Protocol):
 
     def alltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
                         recvbuf: np.ndarray, recv_layout: ByteLayout) -> None: ...
+
+    def ialltoallv_bytes(self, sendbuf: np.ndarray, send_layout: ByteLayout,
+                         recvbuf: np.ndarray, recv_layout: ByteLayout) -> Any: ...
+
+    def test_exchange(self, request: Any) -> bool: ...
+
+    def wait_exchange(self, request: Any) -> None: ...
 
     def gatherv_flat(self, sendbuf: np.ndarray, root: int = 0,
                      max_bytes: int = GATHER_PIECE_BYTES
