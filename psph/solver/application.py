@@ -1032,18 +1032,14 @@ class Application:
         # as argparse says a bad option, once, with status 2 on every rank;
         # any other start-up error once too (``agreed``: the run's set-up,
         # where every rank parses; not a post-processing's own parse).
-        # (a direct call, a post-processing's parse: the errors as raised)
         from ..parallel.guard import agree_on_start_errors
-
-        def agreed_block(**kw: Any) -> Any:
-            return agree_on_start_errors(self.comm, prog=self.arg_parse.prog, **kw) \
-                if agreed else contextlib.nullcontext()
-
-        with agreed_block(usage_errors=(ValueError,)):
+        ranks = self.comm if agreed else SerialCommunicator()
+        with agree_on_start_errors(ranks, usage_errors=(ValueError,),
+                                   prog=self.arg_parse.prog):
             if self.scheme is not None:
                 self.scheme.consume_user_options(o)
             self.consume_user_options()
-        with agreed_block():
+        with agree_on_start_errors(ranks, prog=self.arg_parse.prog):
             if self.scheme is not None:
                 self.configure_scheme()
             if agreed:
