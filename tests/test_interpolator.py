@@ -555,7 +555,7 @@ BEHIND_NOT_SKIPPING = """
     comm.recv((comm.rank - 1) % comm.size)      # collectives)
     with wd.labelled("Interpolator.interpolate", "advice"):
         comm.allreduce(1.0, "sum")
-    print("done", comm.rank, flush=True)
+    print(f"done {comm.rank}", flush=True)  # (one write: print's parts interleaved across ranks)
 """
 
 
