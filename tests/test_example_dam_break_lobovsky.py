@@ -168,7 +168,7 @@ def test_the_record_makes_one_reduction_fewer_a_step_with_the_same_results(
         comm.allreduce = counted
         try:
             app = cls(fname="lob")
-            app.run(["--dx", "0.03", "--max-steps", "25", "--wall", wall, "-q",
+            app.run(["--dx", "0.03", "--max-steps", "25", "--wall", wall, "-q", "--deterministic",
                      "--no-progress", "--no-plot", "--pfreq", "100", "-d", out])
         finally:
             del comm.allreduce  # (the instance's own attribute: the method again)
