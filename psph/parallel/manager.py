@@ -664,16 +664,24 @@ class ParallelManager:
         self.halo.refresh(arrays[array_name], props)
         self.timers["refresh"] += time.perf_counter() - t0
 
-    def refresh_all(self, props: Mapping[str, Sequence[str]]) -> None:
-        """:meth:`refresh` for several arrays, ``{array_name: props}``, in one
-        exchange. Collective."""
+    def _named_refresh_items(
+            self, props: Mapping[str, Sequence[str]]
+    ) -> list[tuple[ParticleArray, Sequence[str]]]:
+        """``[(array, props)]`` of a refresh of several arrays, in the
+        arrays' order, those with no property left out; a name that is no
+        array is a KeyError naming it."""
         arrays = self.arrays
         unknown = [n for n in props if n not in arrays]
         if unknown:
             raise KeyError(f"ParallelManager: no particle array named {unknown[0]!r} "
                            f"(have {sorted(arrays)})")
         order = self.names or sorted(props)
-        items = [(arrays[n], props[n]) for n in order if n in props and props[n]]
+        return [(arrays[n], props[n]) for n in order if n in props and props[n]]
+
+    def refresh_all(self, props: Mapping[str, Sequence[str]]) -> None:
+        """:meth:`refresh` for several arrays, ``{array_name: props}``, in one
+        exchange. Collective."""
+        items = self._named_refresh_items(props)
         if not items:
             return
         t0 = time.perf_counter()
@@ -686,13 +694,7 @@ class ParallelManager:
         is nothing to refresh): the exchange travels while this rank runs
         passes that neither read nor write what it carries (the plan's
         :attr:`~psph.codegen.plan.ModulePlan.overlaps`). Collective."""
-        arrays = self.arrays
-        unknown = [n for n in props if n not in arrays]
-        if unknown:
-            raise KeyError(f"ParallelManager: no particle array named {unknown[0]!r} "
-                           f"(have {sorted(arrays)})")
-        order = self.names or sorted(props)
-        items = [(arrays[n], props[n]) for n in order if n in props and props[n]]
+        items = self._named_refresh_items(props)
         if not items:
             return None
         t0 = time.perf_counter()
