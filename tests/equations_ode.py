@@ -70,3 +70,24 @@ class Drain(Equation):
 
     def loop(self, d_idx, d_arho):
         d_arho[d_idx] = -self.rate
+
+
+class SpringDriftAlone(Equation):
+    """a = -omega^2 x - gamma u with no correction of the drift (``ax = 0``),
+    for the leap-frog steppers that drift with ``u + ax``; the density and
+    energy rates are zero. ``gamma`` > 0 damps the spring with a force that
+    depends on the velocity."""
+
+    def __init__(self, dest, sources=None, omega=1.0, gamma=0.0):
+        self.omega = omega
+        self.gamma = gamma
+        super().__init__(dest, sources)
+
+    def loop(self, d_idx, d_x, d_y, d_u, d_v, d_au, d_av, d_ax, d_ay, d_arho, d_ae):
+        w2 = self.omega * self.omega
+        d_au[d_idx] = -w2 * d_x[d_idx] - self.gamma * d_u[d_idx]
+        d_av[d_idx] = -w2 * d_y[d_idx] - self.gamma * d_v[d_idx]
+        d_ax[d_idx] = 0.0
+        d_ay[d_idx] = 0.0
+        d_arho[d_idx] = 0.0
+        d_ae[d_idx] = 0.0

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from equations_ode import Drain, PrescribedAcceleration, Spring
+from equations_ode import Drain, PrescribedAcceleration, Spring, SpringDriftAlone
 
 from psph.base.kernels import CubicSpline
 from psph.base.nnps import LinkedListNNPS
@@ -14,19 +14,29 @@ from psph.sph.integrator import (
     EPECIntegrator,
     EulerIntegrator,
     Integrator,
+    LeapFrogIntegrator,
     PECIntegrator,
+    PEFRLIntegrator,
     TVDRK3Integrator,
 )
 from psph.sph.integrator_step import (
+    PEFRL_CHI,
+    PEFRL_LAMBDA,
+    PEFRL_XI,
     EulerStep,
+    LeapFrogStep,
     OneStageRigidBodyStep,
+    PEFRLStep,
     TwoStageRigidBodyStep,
+    VelocityVerletSymplecticWCSPHStep,
+    VerletSymplecticWCSPHStep,
     WCSPHBoundaryStep,
     WCSPHClampedBoundaryStep,
     WCSPHStep,
     WCSPHTVDRK3BoundaryStep,
     WCSPHTVDRK3Step,
 )
+from psph.sph.scheme import WCSPHScheme
 from psph.sph.wc.basic import TaitEOSHGCorrection
 
 OMEGA = 2.0
@@ -222,3 +232,231 @@ def test_a_stepper_class_for_an_instance_is_named():
                                         r"class WCSPHStep; pass an instance, "
                                         r"fluid=WCSPHStep\(\)"):
         PECIntegrator(fluid=WCSPHStep)
+
+
+# -- the symplectic integrators: leap-frog, PEFRL and the Verlet steps ----------------
+
+def _spring_run(integrator, equation, dt, nsteps, energy=False):
+    """Step the three springs of :func:`make_particles` (with ``e``, ``ae``)
+    ``nsteps`` times; return the particles and, with ``energy``, each step's
+    largest relative change of a particle's energy from its start."""
+    pa = make_particles()
+    for prop in ("e", "ae"):
+        pa.add_property(prop)
+    kernel = CubicSpline(dim=2)
+    nnps = LinkedListNNPS(2, [pa], radius_scale=kernel.radius_scale)
+    integrator.setup([pa], [equation], kernel, 2, nnps)
+
+    def energies():
+        return 0.5 * (pa.u ** 2 + pa.v ** 2) + 0.5 * OMEGA ** 2 * (pa.x ** 2 + pa.y ** 2)
+
+    e0 = energies()
+    t = 0.0
+    # (the solver always evaluates once before the first step)
+    integrator.initial_acceleration(t, dt)
+    drift = []
+    for _ in range(nsteps):
+        integrator.step(t, dt)
+        t += dt
+        if energy:
+            drift.append(float(np.max(np.abs(energies() - e0) / e0)))
+    return pa, t, np.array(drift)
+
+
+SYMPLECTIC = [
+    # (integrator, stepper, equation, order, time steps)
+    (LeapFrogIntegrator, LeapFrogStep, SpringDriftAlone, 2, (0.02, 0.01, 0.005)),
+    (PEFRLIntegrator, PEFRLStep, SpringDriftAlone, 4, (0.1, 0.05, 0.025)),
+    (PECIntegrator, VerletSymplecticWCSPHStep, Spring, 2, (0.02, 0.01, 0.005)),
+    (PECIntegrator, VelocityVerletSymplecticWCSPHStep, Spring, 2, (0.02, 0.01, 0.005)),
+]
+
+
+def _spring_error(integrator_cls, stepper_cls, equation_cls, dt, **kw):
+    pa0 = {k: make_particles().get(k).copy() for k in ("x", "y", "u", "v")}
+    pa, t, _ = _spring_run(integrator_cls(fluid=stepper_cls()),
+                           equation_cls("fluid", omega=OMEGA, **kw), dt, round(T_END / dt))
+    xe, ye = exact(pa0, t)
+    return max(np.abs(pa.x - xe).max(), np.abs(pa.y - ye).max())
+
+
+@pytest.mark.parametrize("integrator_cls, stepper_cls, equation_cls, order, dts", SYMPLECTIC)
+def test_symplectic_convergence_order(integrator_cls, stepper_cls, equation_cls, order, dts):
+    """The measured rate of the position error on the springs, halving dt
+    twice, is the scheme's order (PySPH 1.0b2's Verlet stages are first
+    order here: docs/porting.md)."""
+    errors = [_spring_error(integrator_cls, stepper_cls, equation_cls, dt) for dt in dts]
+    rates = [math.log2(errors[i] / errors[i + 1]) for i in range(len(errors) - 1)]
+    for r in rates:
+        assert abs(r - order) < 0.25, (errors, rates)
+
+
+def _energy_bounded(drift, dt):
+    """A symplectic scheme's energy error oscillates within a band set by
+    (omega dt)^2 (leap-frog's reaches (omega dt)^2 / 4) and does not grow:
+    the second half of a long run stays within the first half's band."""
+    half = len(drift) // 2
+    return drift.max() < 0.5 * (OMEGA * dt) ** 2 and drift[half:].max() <= 1.05 * drift[:half].max()
+
+
+@pytest.mark.parametrize("integrator_cls, stepper_cls, equation_cls, order, dts", SYMPLECTIC)
+def test_symplectic_energy_stays_bounded_over_long_runs(integrator_cls, stepper_cls,
+                                                         equation_cls, order, dts):
+    """64 periods at omega dt = 0.1: the energy error of each spring stays
+    in its band; the predictor-corrector's (not symplectic) grows by 10 %,
+    which the same check refuses."""
+    dt = 0.05
+    _, _, drift = _spring_run(integrator_cls(fluid=stepper_cls()),
+                              equation_cls("fluid", omega=OMEGA), dt, 4000, energy=True)
+    assert _energy_bounded(drift, dt), (drift.max(), drift[:2000].max(), drift[2000:].max())
+    _, _, pec = _spring_run(PECIntegrator(fluid=WCSPHStep()), Spring("fluid", omega=OMEGA),
+                            dt, 4000, energy=True)
+    assert not _energy_bounded(pec, dt) and pec[-1] > 0.05
+
+
+@pytest.mark.parametrize("integrator_cls, stepper_cls", [(LeapFrogIntegrator, LeapFrogStep),
+                                                         (PEFRLIntegrator, PEFRLStep)])
+def test_leapfrog_kicks_take_start_of_step_velocities_first_order(integrator_cls,
+                                                                  stepper_cls):
+    """A force that depends on the velocity (a damped spring) is evaluated
+    with the start-of-step velocity by the kick-drift splittings: first order
+    (the steppers' docstrings say so)."""
+    ref = _spring_error(PEFRLIntegrator, PEFRLStep, SpringDriftAlone, 0.01, gamma=0.0)
+    assert ref < 1e-8  # (undamped, the springs' exact motion is known)
+    finals = []
+    for dt in (0.02, 0.01, 0.005, 0.0025):
+        pa, _, _ = _spring_run(integrator_cls(fluid=stepper_cls()),
+                               SpringDriftAlone("fluid", omega=OMEGA, gamma=0.5), dt,
+                               round(T_END / dt))
+        finals.append(np.concatenate([pa.x, pa.y]))
+    # differences of successive runs halve with dt at first order
+    diffs = [np.abs(finals[i] - finals[i + 1]).max() for i in range(3)]
+    rates = [math.log2(diffs[i] / diffs[i + 1]) for i in range(2)]
+    for r in rates:
+        assert abs(r - 1.0) < 0.2, (diffs, rates)
+
+
+class _CubicInTime(Equation):
+    """du/dt = drho/dt = de/dt = 3 t^2 and no drift correction."""
+
+    def loop(self, d_idx, d_au, d_av, d_ax, d_ay, d_arho, d_ae, t):
+        d_au[d_idx] = 3.0 * t * t
+        d_av[d_idx] = 0.0
+        d_ax[d_idx] = 0.0
+        d_ay[d_idx] = 0.0
+        d_arho[d_idx] = 3.0 * t * t
+        d_ae[d_idx] = 3.0 * t * t
+
+
+class _LinearInTime(_CubicInTime):
+    """du/dt = drho/dt = de/dt = 2 t."""
+
+    def loop(self, d_idx, d_au, d_av, d_ax, d_ay, d_arho, d_ae, t):
+        d_au[d_idx] = 2.0 * t
+        d_av[d_idx] = 0.0
+        d_ax[d_idx] = 0.0
+        d_ay[d_idx] = 0.0
+        d_arho[d_idx] = 2.0 * t
+        d_ae[d_idx] = 2.0 * t
+
+
+@pytest.mark.parametrize("integrator, equation, times", [
+    (PEFRLIntegrator(fluid=PEFRLStep()), _CubicInTime("fluid"),
+     [PEFRL_XI, PEFRL_XI + PEFRL_CHI, 1 - PEFRL_XI - PEFRL_CHI, 1 - PEFRL_XI, 1.0]),
+    (LeapFrogIntegrator(fluid=LeapFrogStep()), _LinearInTime("fluid"), [0.5, 1.0]),
+])
+def test_symplectic_evaluations_stand_at_their_stages_times(integrator, equation, times):
+    """PEFRL's evaluations stand at the times its drifts reach, where its kicks
+    (weights (1 - 2 lambda)/2, lambda, lambda, (1 - 2 lambda)/2) integrate
+    3 t^2 exactly; leap-frog's at the half step, exact for 2 t. The kicks
+    carry the velocity, density and energy alike; the post-stage callbacks
+    are told the same times."""
+    pa = make_particles()
+    for prop in ("e", "ae"):
+        pa.add_property(prop)
+    kernel = CubicSpline(dim=2)
+    integrator.setup([pa], [equation], kernel, 2,
+                     LinkedListNNPS(2, [pa], radius_scale=kernel.radius_scale))
+    seen = []
+    integrator.set_post_stage_callback(lambda t, dt, stage: seen.append((stage, t)))
+    u0, rho0 = pa.u.copy(), pa.rho.copy()
+    t, dt = 0.0, 0.25
+    for _ in range(4):
+        integrator.step(t, dt)
+        t += dt
+    for got in (pa.u - u0, pa.rho - rho0, pa.e):
+        np.testing.assert_allclose(got, 1.0, rtol=0, atol=2e-14)
+    assert [s for s, _ in seen[:len(times)]] == list(range(1, len(times) + 1))
+    np.testing.assert_allclose([t for _, t in seen[:len(times)]], np.array(times) * dt,
+                               rtol=0, atol=1e-15)
+    assert integrator.stage_names() == [f"stage{k}" for k in range(1, len(times) + 1)]
+    # (the PEFRL coefficients satisfy the paper's conditions: weights sum to 1)
+    assert 2 * (0.5 * (1 - 2 * PEFRL_LAMBDA)) + 2 * PEFRL_LAMBDA == pytest.approx(1.0)
+
+
+def test_leapfrog_runs_a_pec_stepper_as_pec():
+    """LeapFrogIntegrator is PySPH's PEC subclass: WCSPHScheme gives it the
+    WCSPH steppers, and psph calls their ``initialize``, so it steps them as
+    PECIntegrator does, bit for bit. PEFRLIntegrator has no WCSPH steppers."""
+    runs = [_spring_run(cls(fluid=WCSPHStep()), Spring("fluid", omega=OMEGA), 0.01, 50)[0]
+            for cls in (LeapFrogIntegrator, PECIntegrator)]
+    for prop in ("x", "y", "u", "v", "rho"):
+        np.testing.assert_array_equal(runs[0].get(prop), runs[1].get(prop))
+    scheme = WCSPHScheme(["fluid"], ["wall"], dim=2, rho0=1000.0, c0=10.0, h0=0.1, hdx=1.3)
+    scheme.configure_solver(dt=1e-4, tf=1e-3, integrator_cls=LeapFrogIntegrator)
+    integ = scheme.solver.integrator
+    assert isinstance(integ, LeapFrogIntegrator)
+    assert [type(s).__name__ for s in integ.steppers.values()] == ["WCSPHStep",
+                                                                    "WCSPHBoundaryStep"]
+    with pytest.raises(ValueError, match="PEFRLIntegrator"):
+        scheme.configure_solver(dt=1e-4, tf=1e-3, integrator_cls=PEFRLIntegrator)
+
+
+def test_leapfrog_on_an_array_without_the_energy_names_what_is_missing():
+    """PySPH's leap-frog steppers kick the thermal energy too: an array made
+    by get_particle_array_wcsph lacks ``e`` and ``ae``, and the error names
+    both (as PySPH's refuses such an array)."""
+    pa = make_particles()
+    kernel = CubicSpline(dim=2)
+    nnps = LinkedListNNPS(2, [pa], radius_scale=kernel.radius_scale)
+    integrator = LeapFrogIntegrator(fluid=LeapFrogStep())
+    with pytest.raises(Exception, match=r"'fluid' has no property 'e'.*'fluid': e, ae"):
+        integrator.setup([pa], [Spring("fluid", omega=OMEGA)], kernel, 2, nnps)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("name", ["leapfrog", "pefrl", "verlet", "vverlet"])
+def test_symplectic_integrators_on_ranks_equal_serial(name):
+    """The PySPH-style periodic shear wave of tests/integrator_app.py, 20
+    steps of each symplectic integrator (PEFRL: four evaluations and five
+    domain updates a step), on this job's ranks equals its serial run by gid
+    to round-off (the pressure to its state equation's amplification,
+    c0^2 / max |p| ~ 10^3, of the density's)."""
+    import os
+    import sys
+
+    from test_parallel_solver import ROOT, compare_by_gid, on_root, run_serial, shared_dir
+
+    from psph.parallel.communicator import get_communicator
+    from psph.solver import io
+
+    comm = get_communicator()
+    base = shared_dir(comm)
+    script = os.path.join(ROOT, "tests", "integrator_app.py")
+    args = ["--integrator", name, "--max-steps", "20", "--pfreq", "20"]
+    on_root(comm, lambda: run_serial(script, ["-d", os.path.join(base, "serial"), *args]))
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    from integrator_app import SymplecticShear
+
+    SymplecticShear(fname="symplectic").run(["-q", "-d", os.path.join(base, "parallel"),
+                                              *args])
+
+    def check():
+        a = io.get_files(os.path.join(base, "serial"), "symplectic")[-1]
+        b = io.get_files(os.path.join(base, "parallel"), "symplectic")[-1]
+        if not os.path.basename(a) == os.path.basename(b) == "symplectic_20.hdf5":
+            return [f"last outputs {a} and {b}"]
+        return (compare_by_gid(a, b, props=("x", "y", "u", "v", "rho"), rtol=1e-12)
+                + compare_by_gid(a, b, props=("p",), rtol=1e-10))
+
+    on_root(comm, check)

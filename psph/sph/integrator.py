@@ -41,6 +41,7 @@ from ..base.protocols import HaloRefresher, Kernel, NeighbourSearch
 from ..base.read_only import run_callbacks
 from ..base.reduce_array import parallel_reduce_array
 from .acceleration_eval import AccelerationEval
+from .integrator_step import PEFRL_CHI, PEFRL_XI
 
 _STAGE = re.compile(r"^stage(\d+)$")
 
@@ -377,3 +378,57 @@ class TVDRK3Integrator(Integrator):
         self.stage3()
         self.update_domain()
         self.do_post_stage(dt, 3)
+
+
+class LeapFrogIntegrator(PECIntegrator):
+    r"""Drift-kick-drift leap-frog for
+    :class:`~psph.sph.integrator_step.LeapFrogStep` (PySPH's): ``stage1``
+    drifts to the half step, one evaluation there at :math:`t + \Delta t/2`,
+    ``stage2`` kicks and drifts the second half.
+
+    The order of stages is that of :class:`PECIntegrator`, ``initialize``
+    included (for steppers that store the step's start, such as
+    :class:`~psph.sph.integrator_step.WCSPHBoundaryStep` beside a leap-frog
+    fluid; PySPH 1.0b2 does not call it), so any PEC stepper runs with it as
+    with :class:`PECIntegrator`. The first stage uses no accelerations: the
+    evaluation the solver makes before the first step is not needed.
+    """
+
+    needs_initial_acceleration = False
+
+
+class PEFRLIntegrator(Integrator):
+    r"""The position-extended Forest-Ruth-like integrator of Omelyan, Mryglod
+    & Folk (2002, Comput. Phys. Commun. 146, 188) for
+    :class:`~psph.sph.integrator_step.PEFRLStep` (PySPH's): five stages with
+    an evaluation between each two, four a step, fourth order and
+    symplectic for forces that depend on the positions alone.
+
+    The stages' drifts carry the positions to the times
+    :math:`t + c_k \Delta t`, :math:`c = (\xi, \xi + \chi, 1 - \xi - \chi,
+    1 - \xi, 1)`, at which the evaluations after them run and the
+    post-stage callbacks are told they are (the same times as PySPH's). With
+    the kicks' weights :math:`((1 - 2\lambda)/2, \lambda, \lambda,
+    (1 - 2\lambda)/2)` these are a quadrature rule exact for cubics in time.
+    """
+
+    evaluations_per_step = 4
+    needs_initial_acceleration = False
+
+    def stage4(self) -> None:
+        self._stage("stage4")
+
+    def stage5(self) -> None:
+        self._stage("stage5")
+
+    def one_timestep(self, t: float, dt: float) -> None:
+        times = (PEFRL_XI, PEFRL_XI + PEFRL_CHI, 1.0 - PEFRL_XI - PEFRL_CHI, 1.0 - PEFRL_XI)
+        self.initialize()
+        for stage, fraction in enumerate(times, start=1):
+            self._stage(f"stage{stage}")
+            self.update_domain()
+            self.do_post_stage(fraction * dt, stage)
+            self.compute_accelerations(t + fraction * dt)
+        self.stage5()
+        self.update_domain()
+        self.do_post_stage(dt, 5)

@@ -361,3 +361,253 @@ class OneStageRigidBodyStep(_PrescribedMotionStep):
         d_x[d_idx] += 0.5 * dt * (d_u[d_idx] + d_u0[d_idx])
         d_y[d_idx] += 0.5 * dt * (d_v[d_idx] + d_v0[d_idx])
         d_z[d_idx] += 0.5 * dt * (d_w[d_idx] + d_w0[d_idx])
+
+
+# The coefficients of the position-extended Forest-Ruth-like scheme
+# (Omelyan, Mryglod & Folk 2002, Comput. Phys. Commun. 146, 188, eq. 20:
+# the fourth-order splitting with the smallest error constant of its family).
+PEFRL_XI = 0.1786178958448091
+PEFRL_LAMBDA = -0.2123418310626054
+PEFRL_CHI = -0.06626458266981849
+
+
+class LeapFrogStep(IntegratorStep):
+    r"""Drift-kick-drift leap-frog (the Störmer-Verlet splitting) of
+    :class:`~psph.sph.integrator.LeapFrogIntegrator`, with PySPH's stages.
+
+    ``stage1`` drifts half a step; after the evaluation there ``stage2``
+    kicks the velocity, density and thermal energy over the whole step with
+    the rates of that evaluation and drifts the second half:
+
+    .. math::
+
+        \mathbf{x}^{n+1/2} = \mathbf{x}^n + \tfrac{\Delta t}{2}
+            (\mathbf{u}^n + \delta\mathbf{u}), \qquad
+        \psi^{n+1} = \psi^n + \Delta t\, \dot\psi^{n+1/2}, \qquad
+        \mathbf{x}^{n+1} = \mathbf{x}^{n+1/2} + \tfrac{\Delta t}{2}
+            (\mathbf{u}^{n+1} + \delta\mathbf{u}),
+
+    for :math:`\psi = (\mathbf{u}, \rho, e)` with the rates
+    :math:`(\mathbf{a}, \dot\rho, \dot e)` (``au, arho, ae``), where
+    :math:`\delta\mathbf{u}` (``ax, ay, az``) is a correction of the drift
+    *alone*, such as
+    :class:`~psph.sph.basic_equations.XSPHCorrectionForLeapFrog` writes
+    (zero for none); an equation that writes the whole transport velocity
+    into ``ax`` (``XSPHCorrection``) would count the velocity twice. The
+    arrays need ``e`` and ``ae``, as in PySPH.
+
+    Symplectic and second order for forces that depend on the positions
+    alone; a rate that depends on the velocity or the density (viscosity,
+    the continuity equation, a pressure from an integrated density) is
+    evaluated with their start-of-step values, which makes those terms
+    first order (measured on a damped spring in tests/test_integrator.py).
+    """
+
+    def stage1(self, d_idx, d_x, d_y, d_z, d_u, d_v, d_w, d_ax, d_ay, d_az, dt):
+        dtb2 = 0.5 * dt
+        d_x[d_idx] += dtb2 * (d_u[d_idx] + d_ax[d_idx])
+        d_y[d_idx] += dtb2 * (d_v[d_idx] + d_ay[d_idx])
+        d_z[d_idx] += dtb2 * (d_w[d_idx] + d_az[d_idx])
+
+    def stage2(self, d_idx, d_x, d_y, d_z, d_u, d_au, d_v, d_av, d_w, d_aw, d_ax, d_ay,
+               d_az, d_rho, d_arho, d_e, d_ae, dt):
+        d_u[d_idx] += dt * d_au[d_idx]
+        d_v[d_idx] += dt * d_av[d_idx]
+        d_w[d_idx] += dt * d_aw[d_idx]
+        d_rho[d_idx] += dt * d_arho[d_idx]
+        d_e[d_idx] += dt * d_ae[d_idx]
+        dtb2 = 0.5 * dt
+        d_x[d_idx] += dtb2 * (d_u[d_idx] + d_ax[d_idx])
+        d_y[d_idx] += dtb2 * (d_v[d_idx] + d_ay[d_idx])
+        d_z[d_idx] += dtb2 * (d_w[d_idx] + d_az[d_idx])
+
+
+class PEFRLStep(IntegratorStep):
+    r"""The five stages of :class:`~psph.sph.integrator.PEFRLIntegrator`, the
+    position-extended Forest-Ruth-like scheme of Omelyan, Mryglod & Folk
+    (2002, eq. 20), with PySPH's stages: drifts of the positions alternate
+    with kicks of :math:`\psi = (\mathbf{u}, \rho, e)`,
+
+    .. math::
+
+        \mathbf{x} \mathrel{+}= \xi\Delta t\,(\mathbf{u} + \delta\mathbf{u}),\;
+        \psi \mathrel{+}= \tfrac{1 - 2\lambda}{2}\Delta t\,\dot\psi,\;
+        \mathbf{x} \mathrel{+}= \chi\Delta t\,(\mathbf{u} + \delta\mathbf{u}),\;
+        \psi \mathrel{+}= \lambda\Delta t\,\dot\psi,\;
+        \mathbf{x} \mathrel{+}= (1 - 2(\chi + \xi))\Delta t\,(\mathbf{u} + \delta\mathbf{u}),
+
+    then the same kicks and drifts in the reverse order (a symmetric
+    scheme), with :math:`\xi = 0.1786178958448091`,
+    :math:`\lambda = -0.2123418310626054` and
+    :math:`\chi = -0.06626458266981849`. Each kick uses the rates
+    :math:`(\mathbf{a}, \dot\rho, \dot e)` of the evaluation just before it
+    (four a step). :math:`\delta\mathbf{u}` (``ax, ay, az``) is a correction
+    of the drift alone, as for :class:`LeapFrogStep`; the arrays need ``e``
+    and ``ae``.
+
+    Symplectic and fourth order for forces that depend on the positions
+    alone; terms that depend on the velocity or the density are first order
+    (as for :class:`LeapFrogStep`).
+    """
+
+    def __init__(self) -> None:
+        self.xi = PEFRL_XI
+        self.lamda = PEFRL_LAMBDA
+        self.chi = PEFRL_CHI
+
+    def stage1(self, d_idx, d_x, d_y, d_z, d_u, d_v, d_w, d_ax, d_ay, d_az, dt):
+        f = self.xi * dt
+        d_x[d_idx] += f * (d_u[d_idx] + d_ax[d_idx])
+        d_y[d_idx] += f * (d_v[d_idx] + d_ay[d_idx])
+        d_z[d_idx] += f * (d_w[d_idx] + d_az[d_idx])
+
+    def stage2(self, d_idx, d_x, d_y, d_z, d_u, d_au, d_v, d_av, d_w, d_aw, d_ax, d_ay,
+               d_az, d_rho, d_arho, d_e, d_ae, dt):
+        k = 0.5 * (1.0 - 2.0 * self.lamda) * dt
+        d_u[d_idx] += k * d_au[d_idx]
+        d_v[d_idx] += k * d_av[d_idx]
+        d_w[d_idx] += k * d_aw[d_idx]
+        d_rho[d_idx] += k * d_arho[d_idx]
+        d_e[d_idx] += k * d_ae[d_idx]
+        f = self.chi * dt
+        d_x[d_idx] += f * (d_u[d_idx] + d_ax[d_idx])
+        d_y[d_idx] += f * (d_v[d_idx] + d_ay[d_idx])
+        d_z[d_idx] += f * (d_w[d_idx] + d_az[d_idx])
+
+    def stage3(self, d_idx, d_x, d_y, d_z, d_u, d_au, d_v, d_av, d_w, d_aw, d_ax, d_ay,
+               d_az, d_rho, d_arho, d_e, d_ae, dt):
+        k = self.lamda * dt
+        d_u[d_idx] += k * d_au[d_idx]
+        d_v[d_idx] += k * d_av[d_idx]
+        d_w[d_idx] += k * d_aw[d_idx]
+        d_rho[d_idx] += k * d_arho[d_idx]
+        d_e[d_idx] += k * d_ae[d_idx]
+        f = (1.0 - 2.0 * (self.chi + self.xi)) * dt
+        d_x[d_idx] += f * (d_u[d_idx] + d_ax[d_idx])
+        d_y[d_idx] += f * (d_v[d_idx] + d_ay[d_idx])
+        d_z[d_idx] += f * (d_w[d_idx] + d_az[d_idx])
+
+    def stage4(self, d_idx, d_x, d_y, d_z, d_u, d_au, d_v, d_av, d_w, d_aw, d_ax, d_ay,
+               d_az, d_rho, d_arho, d_e, d_ae, dt):
+        k = self.lamda * dt
+        d_u[d_idx] += k * d_au[d_idx]
+        d_v[d_idx] += k * d_av[d_idx]
+        d_w[d_idx] += k * d_aw[d_idx]
+        d_rho[d_idx] += k * d_arho[d_idx]
+        d_e[d_idx] += k * d_ae[d_idx]
+        f = self.chi * dt
+        d_x[d_idx] += f * (d_u[d_idx] + d_ax[d_idx])
+        d_y[d_idx] += f * (d_v[d_idx] + d_ay[d_idx])
+        d_z[d_idx] += f * (d_w[d_idx] + d_az[d_idx])
+
+    def stage5(self, d_idx, d_x, d_y, d_z, d_u, d_au, d_v, d_av, d_w, d_aw, d_ax, d_ay,
+               d_az, d_rho, d_arho, d_e, d_ae, dt):
+        k = 0.5 * (1.0 - 2.0 * self.lamda) * dt
+        d_u[d_idx] += k * d_au[d_idx]
+        d_v[d_idx] += k * d_av[d_idx]
+        d_w[d_idx] += k * d_aw[d_idx]
+        d_rho[d_idx] += k * d_arho[d_idx]
+        d_e[d_idx] += k * d_ae[d_idx]
+        f = self.xi * dt
+        d_x[d_idx] += f * (d_u[d_idx] + d_ax[d_idx])
+        d_y[d_idx] += f * (d_v[d_idx] + d_ay[d_idx])
+        d_z[d_idx] += f * (d_w[d_idx] + d_az[d_idx])
+
+
+class VerletSymplecticWCSPHStep(IntegratorStep):
+    r"""The symplectic drift-kick-drift Verlet step of Monaghan (2005, Rep.
+    Prog. Phys. 68, 1703, eqs. 5.39-5.41), for
+    :class:`~psph.sph.integrator.PECIntegrator`: ``stage1`` drifts half a
+    step with the velocity; after the evaluation at the half step
+    ``stage2`` kicks the velocity over the whole step and drifts the second
+    half with the *new* velocity,
+
+    .. math::
+
+        \mathbf{x}^{n+1/2} = \mathbf{x}^n + \tfrac{\Delta t}{2}\mathbf{u}^n, \qquad
+        \mathbf{u}^{n+1} = \mathbf{u}^n + \Delta t\, \mathbf{a}^{n+1/2}, \qquad
+        \mathbf{x}^{n+1} = \mathbf{x}^{n+1/2} + \tfrac{\Delta t}{2}
+            (\mathbf{u}^{n+1} + \delta\mathbf{u}),
+
+    where the drift's correction :math:`\delta\mathbf{u} = \mathbf{a}_x -
+    \mathbf{u}^n` is what the evaluation's transport velocity ``ax, ay, az``
+    (``XSPHCorrection``'s velocity plus correction) adds to the velocity
+    (zero when ``ax`` is the velocity). The density is not integrated:
+    compute it by summation (``SummationDensity``), as in PySPH.
+
+    Symplectic and second order for forces that depend on the positions
+    alone; a force that depends on the velocity (viscosity) is evaluated
+    with :math:`\mathbf{u}^n`, which makes that term first order.
+
+    PySPH 1.0b2's stage drifts the second half with ``ax`` itself, the
+    velocity *before* the kick: that makes its positions first order and,
+    on a spring, its energy grow without bound (docs/porting.md). Both agree
+    to round-off when ``ax`` is a velocity that does not change in the step.
+    """
+
+    def stage1(self, d_idx, d_x, d_y, d_z, d_u, d_v, d_w, dt):
+        dtb2 = 0.5 * dt
+        d_x[d_idx] += dtb2 * d_u[d_idx]
+        d_y[d_idx] += dtb2 * d_v[d_idx]
+        d_z[d_idx] += dtb2 * d_w[d_idx]
+
+    def stage2(self, d_idx, d_x, d_y, d_z, d_ax, d_ay, d_az, d_u, d_v, d_w, d_au, d_av,
+               d_aw, dt):
+        dtb2 = 0.5 * dt
+        # (the correction the evaluation added to the velocity it saw)
+        cx = d_ax[d_idx] - d_u[d_idx]
+        cy = d_ay[d_idx] - d_v[d_idx]
+        cz = d_az[d_idx] - d_w[d_idx]
+        d_u[d_idx] += dt * d_au[d_idx]
+        d_v[d_idx] += dt * d_av[d_idx]
+        d_w[d_idx] += dt * d_aw[d_idx]
+        d_x[d_idx] += dtb2 * (d_u[d_idx] + cx)
+        d_y[d_idx] += dtb2 * (d_v[d_idx] + cy)
+        d_z[d_idx] += dtb2 * (d_w[d_idx] + cz)
+
+
+class VelocityVerletSymplecticWCSPHStep(IntegratorStep):
+    r"""The symplectic kick-drift-kick (velocity) Verlet step of Monaghan
+    (2005, Rep. Prog. Phys. 68, 1703, eqs. 5.51-5.53), for
+    :class:`~psph.sph.integrator.PECIntegrator`: ``stage1`` kicks half a
+    step with the accelerations of the last evaluation, which stood at the
+    step's start positions, and drifts the whole step; the evaluation then
+    stands at the new positions, and ``stage2`` kicks the second half,
+
+    .. math::
+
+        \mathbf{u}^{n+1/2} = \mathbf{u}^n + \tfrac{\Delta t}{2}\mathbf{a}(\mathbf{x}^n),
+        \qquad
+        \mathbf{x}^{n+1} = \mathbf{x}^n + \Delta t\, \mathbf{u}^{n+1/2}, \qquad
+        \mathbf{u}^{n+1} = \mathbf{u}^{n+1/2} + \tfrac{\Delta t}{2}
+            \mathbf{a}(\mathbf{x}^{n+1}).
+
+    The density is not integrated (summation density, as in PySPH). The
+    evaluation stands at the positions of :math:`t + \Delta t`; equations
+    that depend on time itself see :math:`t + \Delta t/2` under
+    :class:`~psph.sph.integrator.PECIntegrator` and :math:`t + \Delta t`
+    under :class:`~psph.sph.integrator.PECTransportIntegrator`.
+
+    Symplectic and second order for forces that depend on the positions
+    alone; a force that depends on the velocity (viscosity) is evaluated
+    with :math:`\mathbf{u}^{n+1/2}`, which makes that term first order.
+
+    PySPH 1.0b2 drifts in ``stage2``, after the evaluation, so that its
+    kicks use accelerations evaluated one step late: first order, and on a
+    spring its energy grows without bound (docs/porting.md).
+    """
+
+    def stage1(self, d_idx, d_x, d_y, d_z, d_u, d_v, d_w, d_au, d_av, d_aw, dt):
+        dtb2 = 0.5 * dt
+        d_u[d_idx] += dtb2 * d_au[d_idx]
+        d_v[d_idx] += dtb2 * d_av[d_idx]
+        d_w[d_idx] += dtb2 * d_aw[d_idx]
+        d_x[d_idx] += dt * d_u[d_idx]
+        d_y[d_idx] += dt * d_v[d_idx]
+        d_z[d_idx] += dt * d_w[d_idx]
+
+    def stage2(self, d_idx, d_u, d_v, d_w, d_au, d_av, d_aw, dt):
+        dtb2 = 0.5 * dt
+        d_u[d_idx] += dtb2 * d_au[d_idx]
+        d_v[d_idx] += dtb2 * d_av[d_idx]
+        d_w[d_idx] += dtb2 * d_aw[d_idx]
