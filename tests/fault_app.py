@@ -9,7 +9,10 @@ rank when -1):
 - ``stall``: an endless loop in ``post_step``;
 - ``raise``: a ``RuntimeError`` in ``post_step``;
 - ``nan-x``: ``post_step`` sets the first particle's x to NaN;
-- ``create``: a ``RuntimeError`` in ``create_particles`` (at start-up).
+- ``create``: a ``RuntimeError`` in ``create_particles`` (at start-up);
+- ``disk-full``: the output files from step ``--fault-step`` on cannot be
+  written (reserving their space fails with ENOSPC, as on a full disk);
+- ``xdmf-full``: the same for the XDMF series' update (rank 0's).
 
 A negative ``--fault-step`` is a bad option value (``consume_user_options``
 raises a ``ValueError``).
@@ -45,6 +48,35 @@ class FaultyShear(PeriodicShear):
     def consume_user_options(self):
         if self.options.fault_step < 0:  # a bad option value, as scenes check theirs
             raise ValueError(f"--fault-step must be >= 0, got {self.options.fault_step}")
+        if self.options.fault == "disk-full":
+            import errno
+            import re
+
+            from psph.solver.io import atomic
+            real, step = atomic.reserve_space, self.options.fault_step
+
+            def full_disk(tmp, nbytes):
+                m = re.search(r"_(\d+)\.hdf5\.tmp-", os.path.basename(tmp))
+                if m is not None and int(m.group(1)) >= step:
+                    raise OSError(errno.ENOSPC, "No space left on device")
+                return real(tmp, nbytes)
+
+            atomic.reserve_space = full_disk
+        if self.options.fault == "xdmf-full":
+            import errno
+            import re
+
+            from psph.solver import io
+            real_update, step = io.update_xdmf, self.options.fault_step
+
+            def full_xdmf(dirname, fname, **kw):
+                newest = max(int(re.search(r"_(\d+)\.hdf5$", f).group(1))
+                             for f in io.get_files(dirname, fname))
+                if newest >= step:
+                    raise OSError(errno.ENOSPC, "No space left on device")
+                return real_update(dirname, fname, **kw)
+
+            io.update_xdmf = full_xdmf
         if self.options.hang_restart_read:
             import ctypes
 

@@ -353,3 +353,43 @@ def test_an_mpi_abort_that_does_not_return_is_bounded(tmp_path):
     assert out.returncode != 0 and "not reached" not in text, text
     assert "psph: rank 0 of 2 was terminated (SIGTERM); the whole job ends" in text, text
     assert "psph: rank 0 of 2: MPI Abort has not ended the job within 1 s" in text, text
+
+
+@pytest.mark.parametrize("ranks", [1, 2, 3])
+@pytest.mark.parametrize("fault", ["disk-full", "xdmf-full"])
+def test_a_full_disk_ends_the_run_with_one_message(tmp_path, ranks, fault):
+    """An output that cannot be written (a full disk: the particle file, or
+    rank 0's XDMF update) printed every rank's chained traceback (112 lines
+    on 3 ranks). Now one message, once, like Ctrl-C's: the file, why, the
+    last good output and what to do; status 1 on every rank; the traceback
+    only in the log file and, with -v, on the console."""
+    out_dir = tmp_path / "out"
+    args = ["--max-steps", "6", "--pfreq", "2", "--fault", fault, "--fault-step", "4"]
+    out, text = run_fault_app(tmp_path, ranks, *args)
+    assert out.returncode == 1, text
+    assert "Traceback" not in text and "failed:" not in text, text
+    lines = text.strip().splitlines()
+    assert len(lines) == 3, text
+    ranks_said = f" (on all {ranks} ranks)" if ranks > 1 else ""
+    if fault == "disk-full":
+        assert lines[0] == (f"psph: OutputWriteError{ranks_said}: could not write psph output "
+                            f"file '{out_dir / 'fault_4.hdf5'}': " + ("rank 0: " if ranks > 1
+                                                                     else "")
+                            + "OSError: [Errno 28] No space left on device"), text
+        last = out_dir / "fault_2.hdf5"
+    else:
+        assert lines[0] == (f"psph: OutputWriteError{ranks_said}: could not update the XDMF "
+                            f"series '{out_dir / 'fault.xdmf'}': OSError: [Errno 28] No space "
+                            "left on device"), text
+        last = out_dir / "fault_4.hdf5"
+    assert lines[1].startswith("psph: the run stopped at iteration 4, t = 0.004, because its "
+                               f"output could not be written; the last good output is {last}")
+    assert lines[2] == (f"psph: make room for the output (or write it elsewhere with -d DIR), "
+                        f"then continue with --restart {last} (the traceback: in "
+                        f"{out_dir / 'fault.log'}, and on the console with -v)"), text
+    assert (out_dir / "fault.log").read_text().count("OSError: [Errno 28]") >= 2
+    # -v: the traceback too, once
+    out, text = run_fault_app(tmp_path, ranks, *args, "-v")
+    assert out.returncode == 1, text
+    assert text.count("psph: the traceback of the output that failed:") == 1, text
+    assert text.count("raise error from exc") == 1, text

@@ -43,6 +43,10 @@ def failure_message(comm: Communicator, exc_type: type[BaseException],
         how = "terminated (SIGTERM)" if getattr(exc, "psph_how", "").startswith(
             "terminated") else "interrupted (Ctrl-C, SIGINT)"
         return f"psph: rank {comm.rank} of {comm.size} was {how}; the whole job ends"
+    if getattr(exc, "psph_reported", False):
+        # (psph said what happened, and where the traceback is, already)
+        return (f"psph: rank {comm.rank} of {comm.size} stopped on the {exc_type.__name__} "
+                "said above; the whole job ends")
     head = f"psph: rank {comm.rank} of {comm.size} failed: {exc_type.__name__}: {exc}"
     body = "".join(traceback.format_exception(exc_type, exc, tb))
     return f"{head}\n{body}"
@@ -197,6 +201,11 @@ def install_abort_on_exception(comm: Communicator | None = None) -> None:
              tb: TracebackType | None) -> None:
         if _is_clean_exit(exc):
             previous(exc_type, exc, tb)
+            return
+        if getattr(exc, "psph_reported", False) and getattr(exc, "psph_every_rank", False):
+            # Every rank stopped on the same error (a failed output, which
+            # the writer agrees on), and rank 0 said it: each rank ends with
+            # status 1, as after a start-up error, none waiting for another.
             return
         comm.abort(failure_message(comm, exc_type, exc, tb), 1)
 

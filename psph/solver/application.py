@@ -352,17 +352,49 @@ def _report_interrupt(exc: KeyboardInterrupt) -> None:
         exc.psph_reported = True  # type: ignore[attr-defined]
     if get_communicator().is_parallel:
         return
+    _quiet_reported_errors()
+
+
+def _quiet_reported_errors() -> None:
+    """A serial run's uncaught exception that psph has said in its own words
+    (``psph_reported``: Ctrl-C, a failed output) ends the process with no
+    traceback after it (status 1, or 130 for Ctrl-C); the exception itself
+    goes on to the caller as before. (Under MPI the rank's hook,
+    :func:`psph.parallel.guard.install_abort_on_exception`, does this.)"""
     previous = sys.excepthook
     if getattr(previous, "psph_quiet_interrupt", False):
         return
 
     def hook(exc_type: type[BaseException], value: BaseException, tb: Any) -> None:
-        if issubclass(exc_type, KeyboardInterrupt) and getattr(value, "psph_reported", False):
-            return  # psph has said what was interrupted
+        if getattr(value, "psph_reported", False):
+            return  # psph has said what happened
         previous(exc_type, value, tb)
 
     hook.psph_quiet_interrupt = True  # type: ignore[attr-defined]
     sys.excepthook = hook
+
+
+def _report_output_failure(exc: io.OutputWriteError, comm: Communicator,
+                           log_file: str | None) -> None:
+    """An output that could not be written (a full disk) ends the run with
+    one message, as Ctrl-C does: which file, why, the last good output and
+    what to do next. Every rank raised the same error (the writer agrees on
+    it), so rank 0 says it once; an error of one rank alone (its directory)
+    is said by that rank, whose hook then ends the job. The traceback goes
+    to the log file, and to the console with ``-v`` (``--loglevel debug``)."""
+    every_rank = getattr(exc, "psph_every_rank", False)
+    if not every_rank or comm.rank == 0:
+        last = getattr(exc, "psph_last_output", None)
+        ranks = f" (on all {comm.size} ranks)" if every_rank and comm.size > 1 else ""
+        then = (f"continue with --restart {last}" if last else "run it again")
+        where = f"in {log_file}, and " if log_file else ""
+        logger.error("psph: OutputWriteError%s: %s\npsph: make room for the output (or "
+                     "write it elsewhere with -d DIR), then %s (the traceback: %son the "
+                     "console with -v)", ranks, exc, then, where)
+        logger.debug("psph: the traceback of the output that failed:", exc_info=exc)
+    exc.psph_reported = True  # type: ignore[attr-defined]
+    if not comm.is_parallel:
+        _quiet_reported_errors()
 
 
 def _enable_faulthandler() -> bool:
@@ -583,6 +615,8 @@ class Application:
         #: did not restart)
         self.wall_before: float | None = 0.0
         self._run_start: float | None = None
+        #: the log file rank 0 writes (None: none)
+        self._log_file: str | None = None
         self._run_comm = comm
         self.parallel_manager: ParallelManager | None = None
         self.nnps: Any = None
@@ -1057,6 +1091,7 @@ class Application:
             if getattr(h, "_psph", False):
                 root.removeHandler(h)
                 h.close()
+        self._log_file = None
         rank = self.comm.rank
         console = logging.StreamHandler(sys.stdout)
         console.setLevel(level if rank == 0 else logging.WARNING)
@@ -1066,8 +1101,8 @@ class Application:
         root.addHandler(console)
         if rank == 0 and o.logfile != "":
             os.makedirs(self.output_dir, exist_ok=True)
-            fh = logging.FileHandler(o.logfile or os.path.join(self.output_dir,
-                                                               f"{self.fname}.log"), mode="a")
+            self._log_file = o.logfile or os.path.join(self.output_dir, f"{self.fname}.log")
+            fh = logging.FileHandler(self._log_file, mode="a")
             fh.setLevel(logging.DEBUG)
             fh.setFormatter(_LogFileFormatter())
             fh._psph = True  # type: ignore[attr-defined]
@@ -1613,6 +1648,8 @@ class Application:
             raise
         except BaseException as exc:
             self._write_stopped_info(start, f"{type(exc).__name__}: {exc}")
+            if isinstance(exc, io.OutputWriteError):
+                _report_output_failure(exc, self.comm, self._log_file)
             raise
         finally:
             if self.probes is not None:

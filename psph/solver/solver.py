@@ -730,9 +730,14 @@ class Solver:
         arrays = list(pm.arrays.values()) if pm is not None and comm.size > 1 \
             else self.particles
         written = None
+        # Where a write error came from: io.dump's errors are raised on
+        # every rank alike (it agrees on them), and so are the XDMF update's
+        # (rank 0's, broadcast below); the directory is rank 0's alone.
+        every_rank = False
         try:
             if comm.rank == 0:
                 os.makedirs(self.output_directory, exist_ok=True)
+            every_rank = True
             # Collective: a failure on any rank raises on every rank.
             written = io.dump(fname, arrays, self.solver_data(), for_restart=True,
                               parameters=self.parameters, compress=self.compress_output,
@@ -742,19 +747,37 @@ class Solver:
             # from here on (the XDMF update reads the file back) names it as
             # the last complete output, not the one before.
             self.last_output = written
+            xdmf_failure = None
             if comm.rank == 0:
-                io.update_xdmf(self.output_directory, self.fname, cache=self._xdmf_cache,
-                               buffer_bytes=self.io_buffer_bytes)
+                try:
+                    io.update_xdmf(self.output_directory, self.fname, cache=self._xdmf_cache,
+                                   buffer_bytes=self.io_buffer_bytes)
+                except (io.OutputWriteError, OSError) as exc:
+                    xdmf_failure = f"{exc}" if isinstance(exc, io.OutputWriteError) else \
+                        (f"could not update the XDMF series "
+                         f"{os.path.join(self.output_directory, self.fname + '.xdmf')!r}: "
+                         f"{type(exc).__name__}: {exc}")
+            if comm.size > 1:
+                # (in place of a barrier: no rank goes on before the XDMF
+                # file is complete, and every rank learns of its failure)
+                xdmf_failure = comm.bcast(xdmf_failure, 0)
+            if xdmf_failure is not None:
+                raise io.OutputWriteError(xdmf_failure)
         except (io.OutputWriteError, OSError) as exc:
             # A full disk, say: stop here, nothing half-written is left.
             last = written or self.last_output
-            raise io.OutputWriteError(
+            error = io.OutputWriteError(
                 f"{exc}\npsph: the run stopped at iteration {self.iteration}, t = "
                 f"{self.t:.6g}, because its output could not be written; "
                 + (f"the last good output is {last}" if last else
                    "no output was written") + (" (the XDMF series was not updated)"
-                                               if written else "")) from exc
-        comm.barrier()
+                                               if written else ""))
+            # (said once for all ranks, by rank 0, when every rank has it:
+            # psph.solver.application's report of a failed output)
+            error.psph_every_rank = every_rank or comm.size == 1  # type: ignore[attr-defined]
+            error.psph_output_file = fname  # type: ignore[attr-defined]
+            error.psph_last_output = last  # type: ignore[attr-defined]
+            raise error from exc
         self.output_count += 1
         self.last_output = fname
         for hook in self.output_hooks:
