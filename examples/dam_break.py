@@ -60,6 +60,7 @@ import numpy as np
 
 from psph.base.kernels import WendlandQuintic
 from psph.base.utils import get_particle_array
+from psph.solver.application import OptionError
 from psph.solver.scene import Scene
 from psph.solver.share import Share
 from psph.solver.solver import Solver
@@ -473,7 +474,7 @@ class DamBreak2D(Scene):
         o = self.options
         resolve_clamp(o, adami=True, dynamic=False)
         if o.dx <= 0 or o.dx > 0.25:
-            raise ValueError(f"--dx must be in (0, 0.25], got {o.dx}")
+            raise OptionError(f"--dx must be in (0, 0.25], got {o.dx}")
         # The spacing that fits the column exactly (1/33 for dx = 0.03).
         self.nx = max(2, round(COLUMN_WIDTH / o.dx))
         self.dx = COLUMN_WIDTH / self.nx

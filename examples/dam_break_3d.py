@@ -135,6 +135,7 @@ from psph.base.kernels import WendlandQuintic
 from psph.base.read_only import writes_only
 from psph.base.utils import get_particle_array
 from psph.codegen.kernel_values import kernel_values
+from psph.solver.application import OptionError
 from psph.solver.probes import PressureProbe, ProbeRecorder, WaterLevelGauge, read_probes
 from psph.solver.scene import NOT_REACHED, Scene, figure
 from psph.solver.share import Share
@@ -541,23 +542,23 @@ class DamBreak3D(Scene):
     def consume_user_options(self):
         o = self.options
         if not 0.004 <= o.dx <= 0.1:
-            raise ValueError(f"--dx must be in [0.004, 0.1] m, got {o.dx}")
+            raise OptionError(f"--dx must be in [0.004, 0.1] m, got {o.dx}")
         if not 1.0 <= o.hdx <= 2.0:
-            raise ValueError(f"--hdx must be in [1, 2], got {o.hdx}")
+            raise OptionError(f"--hdx must be in [1, 2], got {o.hdx}")
         d = o.sensor_diameter
         if d is not None and not 0.0 < d <= 2 * SENSOR_OFFSETS[0]:
-            raise ValueError(f"--sensor-diameter must be in (0, {2 * SENSOR_OFFSETS[0]:g}] m "
+            raise OptionError(f"--sensor-diameter must be in (0, {2 * SENSOR_OFFSETS[0]:g}] m "
                              f"(a face on the box that stays above the floor), got {d}")
         if o.wall == "adami" and o.tensile_correction:
-            raise ValueError("--tensile-correction is only available with --wall dynamic")
+            raise OptionError("--tensile-correction is only available with --wall dynamic")
         if o.wall == "dynamic" and o.diffusion != "molteni":
-            raise ValueError("--diffusion fourtakas is only available with --wall adami")
+            raise OptionError("--diffusion fourtakas is only available with --wall adami")
         if o.xsph_eps is None:
             o.xsph_eps = 0.0 if o.wall == "adami" else 0.5
         if not 0 <= o.xsph_eps <= 1:
-            raise ValueError(f"--xsph-eps must be in [0, 1], got {o.xsph_eps}")
+            raise OptionError(f"--xsph-eps must be in [0, 1], got {o.xsph_eps}")
         if not o.alpha >= 0:
-            raise ValueError(f"--alpha must be >= 0, got {o.alpha}")
+            raise OptionError(f"--alpha must be >= 0, got {o.alpha}")
         self.wall_alpha = (o.alpha if o.wall == "adami" else 0.0) if o.wall_alpha is None \
             else o.wall_alpha
         self.dx = o.dx
@@ -565,7 +566,7 @@ class DamBreak3D(Scene):
         self.layers = math.ceil(2.0 * o.hdx) + 1  # the kernel's support, and one
         self.c0 = 10.0 * math.sqrt(2.0 * G * COLUMN_HEIGHT) if o.c0 is None else o.c0
         if not self.c0 > 0:
-            raise ValueError(f"--c0 must be > 0, got {o.c0}")
+            raise OptionError(f"--c0 must be > 0, got {o.c0}")
         self.B = RHO0 * self.c0 ** 2 / GAMMA
 
     def hydrostatic_density(self, z: np.ndarray) -> np.ndarray:

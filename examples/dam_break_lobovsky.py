@@ -85,6 +85,7 @@ import numpy as np
 from psph.base.kernels import WendlandQuintic
 from psph.base.read_only import reads_only
 from psph.base.reduce_array import parallel_reduce_array
+from psph.solver.application import OptionError
 from psph.solver.probes import PressureProbe, ProbeRecorder, fluid_sums, surface_height
 from psph.solver.scene import Scene, figure
 from psph.solver.solver import Solver
@@ -295,9 +296,9 @@ class DamBreakLobovsky(Scene):
         o = self.options
         resolve_clamp(o, adami=True, dynamic=False)
         if not 0 < o.dx <= H / 10:
-            raise ValueError(f"--dx must be in (0, {H / 10:g}], got {o.dx}")
+            raise OptionError(f"--dx must be in (0, {H / 10:g}], got {o.dx}")
         if not o.sensor_diameter >= 0:
-            raise ValueError(f"--sensor-diameter must be >= 0, got {o.sensor_diameter}")
+            raise OptionError(f"--sensor-diameter must be >= 0, got {o.sensor_diameter}")
         self.nx = round(COLUMN_LENGTH / o.dx)
         self.dx = COLUMN_LENGTH / self.nx
         self.ny = round(H / self.dx)

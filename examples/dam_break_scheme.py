@@ -39,7 +39,7 @@ import os
 import sys
 
 from psph.base.kernels import WendlandQuintic
-from psph.solver.application import Application
+from psph.solver.application import Application, OptionError
 from psph.sph.basic_equations import ContinuityEquation
 from psph.sph.integrator import PECIntegrator
 from psph.sph.scheme import WCSPHScheme
@@ -82,9 +82,9 @@ class DamBreak2DScheme(Application):
     def consume_user_options(self):
         o = self.options
         if o.dx <= 0 or o.dx > 0.25:
-            raise ValueError(f"--dx must be in (0, 0.25], got {o.dx}")
+            raise OptionError(f"--dx must be in (0, 0.25], got {o.dx}")
         if o.hdx <= 0:
-            raise ValueError(f"--hdx must be positive, got {o.hdx}")
+            raise OptionError(f"--hdx must be positive, got {o.hdx}")
         # The spacing that fits the column exactly (1/33 for dx = 0.03).
         self.nx = max(2, round(COLUMN_WIDTH / o.dx))
         self.dx = COLUMN_WIDTH / self.nx

@@ -79,6 +79,7 @@ from psph.base.kernels import WendlandQuintic
 from psph.base.read_only import reads_only
 from psph.base.reduce_array import parallel_reduce_array
 from psph.base.utils import get_particle_array_wcsph
+from psph.solver.application import OptionError
 from psph.solver.history import History
 from psph.solver.scene import Scene
 from psph.solver.solver import Solver
@@ -183,13 +184,13 @@ class EllipticalDrop(Scene):
     def consume_user_options(self):
         o = self.options
         if o.nx < 5:
-            raise ValueError(f"--nx must be at least 5, got {o.nx}")
+            raise OptionError(f"--nx must be at least 5, got {o.nx}")
         if not 0.5 <= o.hdx <= 3.0:
-            raise ValueError(f"--hdx must be in [0.5, 3], got {o.hdx}")
+            raise OptionError(f"--hdx must be in [0.5, 3], got {o.hdx}")
         if o.c0 <= 0:
-            raise ValueError(f"--c0 must be positive, got {o.c0}")
+            raise OptionError(f"--c0 must be positive, got {o.c0}")
         if o.alpha < 0 or o.eps < 0 or o.delta < 0:
-            raise ValueError("--alpha, --eps and --delta must be non-negative, got "
+            raise OptionError("--alpha, --eps and --delta must be non-negative, got "
                              f"{o.alpha}, {o.eps}, {o.delta}")
         self.dx = 1.0 / o.nx
         self.h = o.hdx * self.dx

@@ -92,7 +92,7 @@ from psph.base.kernels import QuinticSpline
 from psph.base.read_only import reads_only
 from psph.base.reduce_array import parallel_reduce_array
 from psph.base.utils import get_particle_array_wcsph
-from psph.solver.application import KERNELS
+from psph.solver.application import KERNELS, OptionError
 from psph.solver.scene import Scene
 from psph.solver.solver import Solver
 from psph.sph.basic_equations import ContinuityEquation, XSPHCorrection
@@ -187,17 +187,17 @@ class HydrostaticTank(Scene):
     def consume_user_options(self):
         o = self.options
         if not 0 < o.dx <= 0.1:
-            raise ValueError(f"--dx must be in (0, 0.1], got {o.dx}")
+            raise OptionError(f"--dx must be in (0, 0.1], got {o.dx}")
         if not 0.8 <= o.hdx <= 3.0:
-            raise ValueError(f"--hdx must be in [0.8, 3], got {o.hdx}")
+            raise OptionError(f"--hdx must be in [0.8, 3], got {o.hdx}")
         if o.alpha < 0 or o.eps < 0 or o.delta < 0:
-            raise ValueError("--alpha, --eps and --delta must be non-negative, got "
+            raise OptionError("--alpha, --eps and --delta must be non-negative, got "
                              f"{o.alpha}, {o.eps}, {o.delta}")
         self.kernel = (KERNELS[o.kernel] if o.kernel else QuinticSpline)(dim=2)
         support = self.kernel.radius_scale * o.hdx  # in units of dx
         self.layers = math.ceil(support) + 1 if o.layers is None else o.layers
         if self.layers < 1:
-            raise ValueError(f"--layers must be at least 1, got {o.layers}")
+            raise OptionError(f"--layers must be at least 1, got {o.layers}")
         # A spacing that fits the tank width exactly.
         self.nx = max(4, round(WIDTH / o.dx))
         self.dx = WIDTH / self.nx

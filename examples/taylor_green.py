@@ -49,7 +49,8 @@ time (see the summary line it prints).
 
 Post-processing: the decay of max |v| against exp(-8 pi^2 t / Re) (the
 decay rate fitted by least squares to log max |v| over all steps, against
-8 pi^2 / Re), and at the final time the L1 velocity error as PySPH's
+8 pi^2 / Re; each output file keeps the history, so that after a restart the
+fit is the whole run's, as without it), and at the final time the L1 velocity error as PySPH's
 taylor_green computes it (mean over particles of | |v| - |v_exact| |, over
 the mean of |v_exact|), also the mean of |v - v_exact| (vector difference)
 over max |v_exact|. It prints ONE summary line, writes it as JSON with
@@ -73,6 +74,7 @@ from psph.base.nnps import DomainManager
 from psph.base.read_only import reads_only
 from psph.base.reduce_array import parallel_reduce_array
 from psph.base.utils import get_particle_array
+from psph.solver.application import OptionError
 from psph.solver.history import History
 from psph.solver.post import exact_sum
 from psph.solver.scene import Scene
@@ -215,6 +217,10 @@ def lattice_perturbation(nx: int, amplitude: float, seed: int, symmetric: bool =
     return dx, dy
 
 
+#: the fluid's constant in each output file that holds the history of max |v|
+HISTORY_CONSTANT = "vmax_history"
+
+
 def fit_decay_rate(t: np.ndarray, vmax: np.ndarray) -> float:
     """The rate beta of the least-squares fit vmax ~ A exp(-beta t)."""
     t = np.asarray(t, dtype=float)
@@ -259,13 +265,13 @@ class TaylorGreen(Scene):
     def consume_user_options(self):
         o = self.options
         if o.nx < 4:
-            raise ValueError(f"--nx must be at least 4, got {o.nx}")
+            raise OptionError(f"--nx must be at least 4, got {o.nx}")
         if o.re <= 0:
-            raise ValueError(f"--re must be positive, got {o.re}")
+            raise OptionError(f"--re must be positive, got {o.re}")
         if not 0.5 <= o.hdx <= 2.0:
-            raise ValueError(f"--hdx must be in [0.5, 2], got {o.hdx}")
+            raise OptionError(f"--hdx must be in [0.5, 2], got {o.hdx}")
         if o.perturb < 0 or o.perturb >= 0.5:
-            raise ValueError(f"--perturb must be in [0, 0.5), got {o.perturb}")
+            raise OptionError(f"--perturb must be in [0, 0.5), got {o.perturb}")
         self.nu = U * L / o.re
         self.dx = L / o.nx
         self.h = o.hdx * self.dx
@@ -274,6 +280,27 @@ class TaylorGreen(Scene):
         self.pb = o.pb_factor * self.p0
         self.decay_rate = 8.0 * math.pi ** 2 / o.re
         self.history = History()
+
+    def setup(self, argv=None):
+        super().setup(argv)
+        if self.solver is not None:
+            # Every output file keeps the history of max |v|, so that the
+            # decay rate of a restarted run is fitted to the whole run.
+            self.solver.state_hooks.append(self._history_state)
+
+    def _history_state(self) -> dict:
+        # (a constant no equation reads: the compiled passes need not know;
+        # the same on every rank, as max |v| is reduced over them)
+        self.particles[0].constants[HISTORY_CONSTANT] = self.history.state()
+        return {}
+
+    def initial_history(self) -> History:
+        """After a restart, the history of the run before it, from the
+        restart file (none in a file written before the files kept it: the
+        fit is then the restarted part's, and the summary says so)."""
+        saved = self.particles[0].constants.get(HISTORY_CONSTANT) \
+            if self.options.restart else None
+        return super().initial_history() if saved is None else History.from_state(saved)
 
     def create_domain(self):
         return DomainManager(xmin=0.0, xmax=L, ymin=0.0, ymax=L, periodic_in_x=True,
@@ -361,6 +388,9 @@ class TaylorGreen(Scene):
         l1, l1_vec, linf = velocity_errors(fluid.x[:n], fluid.y[:n], fluid.u[:n],
                                            fluid.v[:n], s.t, o.re)
         rate = fit_decay_rate(hist[:, 0], hist[:, 1])
+        # (the whole run's history, restarts included, unless a restart
+        # file kept none: then the restarted part's, as the line says)
+        fitted = [float(hist[0, 0]), float(hist[-1, 0])]
         return {
             "scene": "taylor_green", "nx": o.nx,
             "particles": int(parallel_reduce_array(n, "sum")), "scheme": o.scheme,
@@ -374,6 +404,7 @@ class TaylorGreen(Scene):
             "l1": l1, "l1_vec_max": l1_vec, "linf_vmax": linf,
             "decay_rate": rate, "decay_rate_exact": self.decay_rate,
             "decay_rate_error_pct": 100.0 * (rate - self.decay_rate) / self.decay_rate,
+            "decay_rate_fitted_over": fitted,
             "wall_time": round(self.run_wall, 3),
             "total_time": round(process_seconds(), 3),
             "cpu_time": round(time.process_time(), 3),
@@ -396,7 +427,7 @@ class TaylorGreen(Scene):
                 f"dt={info['dt']:.4g} t={info['t']:.4g}: L1={info['l1']:.3e} "
                 f"L1vec/max={info['l1_vec_max']:.3e} decay_rate={info['decay_rate']:.5f} "
                 f"(exact {info['decay_rate_exact']:.5f}, error "
-                f"{info['decay_rate_error_pct']:+.3f}%) "
+                f"{info['decay_rate_error_pct']:+.3f}%{self._fit_note(info)}) "
                 f"run={info['wall_time']:.2f}s{self.wall_note()} "
                 f"total={info['total_time']:.2f}s cpu={info['cpu_time']:.2f}s "
                 f"particles={info['particles']} {self.steps_note(info['steps'])}")
@@ -406,6 +437,16 @@ class TaylorGreen(Scene):
                  vmax_exact=U * np.exp(-self.decay_rate * hist[:, 0]))
         if not self.options.no_plot:
             self._plot(hist)
+
+    def _fit_note(self, info: dict) -> str:
+        """What the summary line says of the decay rate's fit when it does
+        not start at the run's start (a restart from a file that kept no
+        history)."""
+        t0, t1 = info["decay_rate_fitted_over"]
+        if t0 == 0.0:
+            return ""
+        return (f", fitted over t = {t0:.4g}-{t1:.4g} only: the restarted part, as its "
+                "restart file keeps no history of the run before it")
 
     def _plot(self, hist):
         import matplotlib

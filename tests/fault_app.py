@@ -10,12 +10,14 @@ rank when -1):
 - ``raise``: a ``RuntimeError`` in ``post_step``;
 - ``nan-x``: ``post_step`` sets the first particle's x to NaN;
 - ``create``: a ``RuntimeError`` in ``create_particles`` (at start-up);
+- ``options-bug``: a numpy broadcast error (a ``ValueError``, a bug of the
+  scene's, not a bad option value) in ``consume_user_options``;
 - ``disk-full``: the output files from step ``--fault-step`` on cannot be
   written (reserving their space fails with ENOSPC, as on a full disk);
 - ``xdmf-full``: the same for the XDMF series' update (rank 0's).
 
 A negative ``--fault-step`` is a bad option value (``consume_user_options``
-raises a ``ValueError``).
+raises an ``OptionError``).
 
 ``--bad-mass negative|zero|nan`` and ``--z-offset Z`` spoil the particles.
 ``--hang-restart-read`` makes reading the restart file's metadata never
@@ -28,6 +30,8 @@ import sys
 import time
 
 import numpy as np
+
+from psph.solver.application import OptionError
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from periodic_app import PeriodicShear  # noqa: E402
@@ -47,7 +51,9 @@ class FaultyShear(PeriodicShear):
 
     def consume_user_options(self):
         if self.options.fault_step < 0:  # a bad option value, as scenes check theirs
-            raise ValueError(f"--fault-step must be >= 0, got {self.options.fault_step}")
+            raise OptionError(f"--fault-step must be >= 0, got {self.options.fault_step}")
+        if self.options.fault == "options-bug":
+            self.offsets = np.zeros(3) + np.ones(2)  # a scene's bug
         if self.options.fault == "disk-full":
             import errno
             import re

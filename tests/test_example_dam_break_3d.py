@@ -22,7 +22,7 @@ from psph.solver.probes import read_probes
 @contextlib.contextmanager
 def usage_error(capsys, match: str):
     """The command line is refused as argparse refuses it: status 2 and a
-    message on stderr that matches ``match`` (a scene's ValueError in
+    message on stderr that matches ``match`` (a scene's OptionError in
     consume_user_options reads as a usage error, on every rank alike)."""
     with pytest.raises(SystemExit) as exc:
         yield

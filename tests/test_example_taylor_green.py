@@ -5,6 +5,7 @@ vortices' symmetry."""
 import json
 import math
 import os
+import subprocess
 import sys
 
 import numpy as np
@@ -115,3 +116,52 @@ def test_perturbation_of_shares_is_that_of_the_whole_lattice(symmetric):
                                   indices=Share(r, 3).indices(400)) for r in range(3)]
     for c in (0, 1):
         assert np.array_equal(np.concatenate([p[c] for p in parts]), whole[c])
+
+
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_a_restarted_run_fits_the_decay_rate_to_the_whole_run(tmp_path, ranks):
+    """After a restart the decay rate was fitted to the restarted part only
+    and reported as the run's (+149 % against +23 % uninterrupted). Each
+    output file now keeps the history of max |v|: the restarted run's fit,
+    its history and decay.npz are the uninterrupted run's. A restart file
+    without the history (from before) fits the restarted part and says so."""
+    from example_helpers import example_path
+    from test_parallel_guard import clean_env
+
+    from psph.parallel.launcher import mpiexec_command
+
+    def run(out, *args):
+        launch = mpiexec_command(ranks) if ranks > 1 else []
+        proc = subprocess.run([*launch, sys.executable, example_path("taylor_green"),
+                               "--no-plot", "-q", "--nx", "12", "--pfreq", "6", "-d",
+                               str(out), "--json", str(out / "s.json"), *args],
+                              capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                              env=clean_env())
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        line = [ln for ln in proc.stdout.splitlines() if ln.startswith("taylor_green ")]
+        return json.load(open(out / "s.json")), line[0], np.load(out / "decay.npz")
+
+    whole, _, whole_npz = run(tmp_path / "whole", "--max-steps", "18")
+    assert whole["decay_rate_fitted_over"][0] == 0.0 and whole_npz["t"].size == 19
+    run(tmp_path / "part", "--max-steps", "6")
+    restart = tmp_path / "part" / "taylor_green_6.hdf5"
+    again, line, npz = run(tmp_path / "again", "--max-steps", "18", "--restart",
+                           str(restart))
+    assert again["decay_rate"] == whole["decay_rate"], (again, whole)
+    assert again["decay_rate_fitted_over"] == whole["decay_rate_fitted_over"]
+    assert np.array_equal(npz["t"], whole_npz["t"])
+    assert np.array_equal(npz["vmax"], whole_npz["vmax"])
+    assert "fitted over" not in line
+    # a restart file that keeps no history: the fit is the restarted part's, said so
+    import h5py
+    bare = tmp_path / "bare_6.hdf5"
+    import shutil
+    shutil.copy(restart, bare)
+    with h5py.File(bare, "r+") as f:
+        del f["particles/fluid/constants/vmax_history"]
+    part, line, npz = run(tmp_path / "bare", "--max-steps", "18", "--restart", str(bare))
+    t6 = float(whole_npz["t"][6])
+    assert part["decay_rate_fitted_over"] == [t6, whole["decay_rate_fitted_over"][1]]
+    assert npz["t"].size == 13 and part["decay_rate"] != whole["decay_rate"]
+    assert f"fitted over t = {t6:.4g}-" in line and "the restarted part, as its restart " \
+        "file keeps no history of the run before it" in line, line

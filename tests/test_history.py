@@ -56,3 +56,25 @@ def test_bad_rows_and_bounds_are_named():
         History(max_rows=5)
     with pytest.raises(ValueError, match="nothing was recorded"):
         History().maximum(0)
+
+
+@pytest.mark.parametrize("split", [0, 1, 5, 8, 9, 17, 40])
+def test_a_history_restored_from_its_state_goes_on_as_the_uninterrupted_one(split):
+    """(a restart continues a scene's history from its output file)"""
+    rng = np.random.default_rng(split)
+    rows = rng.normal(size=(57, 3))
+    whole = History(max_rows=8)
+    for row in rows:
+        whole.append(row)
+    part = History(max_rows=8)
+    for row in rows[:split]:
+        part.append(row)
+    again = History.from_state(part.state().copy())
+    for row in rows[split:]:
+        again.append(row)
+    assert np.array_equal(np.array(again), np.array(whole))
+    assert repr(again) == repr(whole)
+    for c in range(3):
+        assert again.minimum(c) == whole.minimum(c) and again.maximum(c) == whole.maximum(c)
+    with pytest.raises(ValueError, match="do not hold"):
+        History.from_state(whole.state()[:-1])

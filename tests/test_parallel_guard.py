@@ -263,7 +263,7 @@ def run_fault_app(tmp_path, ranks, *args, timeout=120):
 
 @pytest.mark.parametrize("ranks", [1, 2, 3])
 def test_a_bad_option_value_is_said_once_as_argparse_says_it(tmp_path, ranks):
-    """A scene's own check of an option (a ValueError in
+    """A scene's own check of an option (an OptionError in
     consume_user_options) printed its traceback once per rank; now one line,
     ``PROG: error: MESSAGE``, and status 2 on every rank, as argparse's
     errors; the job ends at once."""
@@ -273,6 +273,20 @@ def test_a_bad_option_value_is_said_once_as_argparse_says_it(tmp_path, ranks):
     # argparse's own errors too: once
     out, text = run_fault_app(tmp_path, ranks, "--no-such-option")
     assert out.returncode == 2 and text.count("unrecognized arguments: --no-such-option") == 1
+
+
+@pytest.mark.parametrize("ranks", [1, 2, 3])
+def test_a_scenes_bug_in_its_option_checks_keeps_its_traceback(tmp_path, ranks):
+    """Only an OptionError of consume_user_options is a bad option value
+    (one line, status 2): any other exception there, a numpy broadcast
+    error say (a ValueError too), is the scene's bug and is said with its
+    traceback (once), status 1. It used to read as a bad option."""
+    out, text = run_fault_app(tmp_path, ranks, "--fault", "options-bug")
+    assert out.returncode == 1, text
+    assert text.count("Traceback") == 1, text
+    assert "self.offsets = np.zeros(3) + np.ones(2)" in text, text
+    assert "ValueError: operands could not be broadcast together" in text, text
+    assert "fault_app.py: error:" not in text, text
 
 
 @pytest.mark.parametrize("ranks", [2, 3])
@@ -393,3 +407,43 @@ def test_a_full_disk_ends_the_run_with_one_message(tmp_path, ranks, fault):
     assert out.returncode == 1, text
     assert text.count("psph: the traceback of the output that failed:") == 1, text
     assert text.count("raise error from exc") == 1, text
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_wrong_smoothing_lengths_of_every_ranks_share_are_counted_once(tmp_path, ranks):
+    """A scene that each rank creates its share of (the dam break) with
+    ``--hdx 0``: each rank named its own first particle and its own count
+    ("1089 particles are wrong" twice, in one line per rank). Now the run's
+    first wrong particle and the run's count, once, the serial run's words."""
+    from example_helpers import example_path
+
+    def run(launch):
+        out = subprocess.run([*launch, sys.executable, example_path("dam_break"), "-q",
+                              "--dx", "0.03", "--hdx", "0", "--max-steps", "1",
+                              "-d", str(tmp_path / "out")], env=clean_env(),
+                             capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        return out, out.stdout + out.stderr
+
+    out, text = run([])
+    assert out.returncode == 1, text
+    serial = text.strip().splitlines()[-1]
+    assert serial.startswith("ValueError: array 'fluid': particle gid 0 has smoothing length "
+                             "h = 0.0; it must be positive and finite ("), text
+    out, text = run(mpiexec_command(ranks))
+    assert out.returncode == 1, text
+    assert out.stderr.rstrip().splitlines()[-1] == (
+        f"psph: the run could not start on all {ranks} ranks: {serial}; the whole job "
+        "ends"), text
+    assert text.count("Traceback") == 1 and "rank 1:" not in text, text
+
+
+def test_the_ranks_wrong_inputs_merge_into_the_runs():
+    from psph.solver.solver import merge_input_errors
+
+    per_rank = [[("fluid", "h", "gid 3", 0.0, 2)],
+                [("fluid", "m", "gid 10", -1.0, 1), ("fluid", "h", "gid 12", -0.5, 4)],
+                [],
+                [("wall", "h", "gid 40", 0.0, 1), ("fluid", "m", "gid 30", -2.0, 5)]]
+    assert merge_input_errors(per_rank, ["fluid", "wall"]) == [
+        ("fluid", "m", "gid 10", -1.0, 6), ("fluid", "h", "gid 3", 0.0, 6),
+        ("wall", "h", "gid 40", 0.0, 1)]

@@ -60,13 +60,20 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, NoReturn, Sequence, T
 import numpy as np
 
 from ..base import kernels as kernels_module
+from ..base.errors import OptionError
 from ..base.particle_array import ParticleArray
 from ..base.read_only import reads_only
 from ..parallel.communicator import Communicator, SerialCommunicator, get_communicator
 from ..parallel.guard import guard_from_start as _guard_from_start
 from . import io
 from .share import Share
-from .solver import OUTPUT_SETTINGS_WITHOUT_EFFECT, Solver
+from .solver import (
+    OUTPUT_SETTINGS_WITHOUT_EFFECT,
+    Solver,
+    input_errors,
+    merge_input_errors,
+    raise_input_error,
+)
 
 if TYPE_CHECKING:
     from ..parallel.manager import ParallelManager
@@ -652,7 +659,12 @@ class Application:
         """Add the scene's own command-line options to ``group``."""
 
     def consume_user_options(self) -> None:
-        """Read ``self.options`` after parsing (set derived scene constants)."""
+        """Read ``self.options`` after parsing (set derived scene constants).
+
+        A value the scene cannot run with is an :class:`OptionError`
+        (``raise OptionError(f"--dx must be in (0, 0.25], got {o.dx}")``):
+        the run says it as argparse says a bad option, once, status 2. Any
+        other exception here keeps its traceback (a bug, not a bad value)."""
 
     def create_particles(self) -> list[ParticleArray]:
         """The whole scene's particle arrays (PySPH's way).
@@ -1062,13 +1074,14 @@ class Application:
             if self.comm.size > 1:
                 self.comm.barrier()
             raise CollectiveExit(0)
-        # A bad option value (a ValueError of consume_user_options) is said
-        # as argparse says a bad option, once, with status 2 on every rank;
-        # any other start-up error once too (``agreed``: the run's set-up,
-        # where every rank parses; not a post-processing's own parse).
+        # A bad option value (an OptionError of consume_user_options) is
+        # said as argparse says a bad option, once, with status 2 on every
+        # rank; any other error there (a scene's bug) with its traceback,
+        # as any other start-up error, once too (``agreed``: the run's
+        # set-up, where every rank parses; not a post-processing's own parse).
         from ..parallel.guard import agree_on_start_errors
         ranks = self.comm if agreed else SerialCommunicator()
-        with agree_on_start_errors(ranks, usage_errors=(ValueError,),
+        with agree_on_start_errors(ranks, usage_errors=(OptionError,),
                                    prog=self.arg_parse.prog):
             if self.scheme is not None:
                 self.scheme.consume_user_options(o)
@@ -1267,7 +1280,16 @@ class Application:
                             "search", type(self.nnps).__name__)
             # (this rank's particles, before they move: the errors of
             # Solver.check_inputs said once, not once per rank)
-            solver.check_inputs(self.particles, warn=False)
+            wrong = input_errors(self.particles)
+            if not (per_rank and self.comm.size > 1):
+                raise_input_error(wrong)
+        if per_rank and self.comm.size > 1:
+            # Each rank has its own share: the run's count of wrong
+            # particles and its first one (of the lowest rank), said once.
+            wrong = merge_input_errors(self.comm.allgather(wrong),  # collective
+                                       [pa.name for pa in self.particles])
+            with agree_on_start_errors(self.comm):
+                raise_input_error(wrong)
         if self.comm.size > 1:
             from ..parallel.manager import ParallelManager
             if rank != 0 and not per_rank:

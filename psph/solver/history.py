@@ -118,6 +118,48 @@ class History:
             raise ValueError("History.maximum: nothing was recorded")
         return float(self._max[column])
 
+    # -- a restart continues the history -------------------------------------------------
+    #: the number of header values of :meth:`state`
+    _HEADER = 7
+
+    def state(self) -> np.ndarray:
+        """The whole history as one float64 array (for an output file: a
+        restart continues it with :meth:`from_state` exactly as the run
+        would have gone on, thinning included)."""
+        header = [self.max_rows, self.appended, self.stride, self._kept, self._since_kept,
+                  0 if self._rows is None else self._rows.shape[1],
+                  0 if self._last is None else 1]
+        parts = [np.asarray(header, dtype=np.float64)]
+        if self._rows is not None:
+            assert self._min is not None and self._max is not None and self._last is not None
+            parts += [self._min, self._max, self._last, self._rows[:self._kept].ravel()]
+        return np.concatenate(parts)
+
+    @classmethod
+    def from_state(cls, state: Any) -> "History":
+        """The history that :meth:`state` gave."""
+        values = np.asarray(state, dtype=np.float64).reshape(-1)
+        if values.size < cls._HEADER:
+            raise ValueError(f"History.from_state: {values.size} values are not a history's "
+                             "state")
+        max_rows, appended, stride, kept, since_kept, columns, has_last = \
+            (int(v) for v in values[:cls._HEADER])
+        history = cls(max_rows)
+        if not columns:
+            return history
+        body = values[cls._HEADER:]
+        if body.size != (3 + kept) * columns or kept > max_rows or not has_last:
+            raise ValueError(f"History.from_state: {values.size} values do not hold "
+                             f"{kept} rows of {columns} columns")
+        history.appended, history.stride = appended, stride
+        history._kept, history._since_kept = kept, since_kept
+        history._min = body[:columns].copy()
+        history._max = body[columns:2 * columns].copy()
+        history._last = body[2 * columns:3 * columns].copy()
+        history._rows = np.empty((min(max_rows, max(1024, kept)), columns))
+        history._rows[:kept] = body[3 * columns:].reshape(kept, columns)
+        return history
+
     def __repr__(self) -> str:
         return (f"History({len(self)} rows kept of {self.appended} appended, "
                 f"stride {self.stride}, max_rows {self.max_rows})")

@@ -108,6 +108,13 @@ class Scene(Application):
         self.history = History(self.history_rows)
         super().setup(argv)
 
+    def initial_history(self) -> History:
+        """The history a run starts with: an empty one (the run then records
+        its initial state). A scene whose output files keep its history
+        returns, after a restart, the history the restart file kept, which
+        the run continues (``examples/taylor_green.py``)."""
+        return History(self.history_rows)
+
     def post_step(self, solver: Any) -> None:
         self.record(solver)
 
@@ -131,8 +138,9 @@ class Scene(Application):
         """Set up if needed, record the initial state, run, and time it."""
         if self.solver is None:
             self.setup(argv)
-        self.history = History(self.history_rows)
-        self.record(self.solver)
+        self.history = self.initial_history()
+        if not self.history:
+            self.record(self.solver)
         start = time.perf_counter()
         super().run(argv)
         self.run_wall = time.perf_counter() - start

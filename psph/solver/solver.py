@@ -84,6 +84,69 @@ def _median(values: np.ndarray) -> float:
     return float((part[half - 1] + part[half]) / 2.0)
 
 
+#: the particle properties :func:`input_errors` checks: (name, what it is,
+#: whether zero is allowed)
+_CHECKED_INPUTS = (("m", "mass", True), ("h", "smoothing length", False))
+
+
+def input_errors(particles: Sequence[ParticleArray]) -> list[tuple[str, str, str, float, int]]:
+    """The wrong masses and smoothing lengths of ``particles`` (each
+    array's real ones), one entry ``(array, property, first wrong
+    particle, its value, how many are wrong)`` per array and property, in
+    the arrays' order, mass before smoothing length: a negative or
+    non-finite mass, a non-positive or non-finite smoothing length. Under
+    MPI each rank finds its own share's; :func:`merge_input_errors` sums
+    them."""
+    found = []
+    for pa in particles:
+        n = pa.num_real_particles
+        if n == 0:
+            continue
+        props = pa.properties
+        name = Solver._particle_name(pa)
+        for prop, _, zero_ok in _CHECKED_INPUTS:
+            if prop not in props:
+                continue
+            values = props[prop][:n]
+            bad = ~np.isfinite(values) | ((values < 0) if zero_ok else (values <= 0))
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                found.append((pa.name, prop, name(i), float(values[i]), int(bad.sum())))
+    return found
+
+
+def merge_input_errors(per_rank: Sequence[Sequence[tuple[str, str, str, float, int]]],
+                       arrays: Sequence[str]) -> list[tuple[str, str, str, float, int]]:
+    """The ranks' :func:`input_errors` (in rank order) as one run's: each
+    array's and property's first wrong particle is the lowest rank's (the
+    one of lowest gid), its count the sum of the ranks'; in the order of
+    ``arrays`` (the names of the arrays, alike on every rank), mass before
+    smoothing length, as :func:`input_errors` of the whole scene."""
+    merged: dict[tuple[str, str], list[Any]] = {}
+    for errors in per_rank:
+        for array, prop, first, value, count in errors:
+            if (array, prop) in merged:
+                merged[(array, prop)][4] += count
+            else:
+                merged[(array, prop)] = [array, prop, first, value, count]
+    props = [p for p, _, _ in _CHECKED_INPUTS]
+    order = sorted(merged, key=lambda key: (list(arrays).index(key[0]), props.index(key[1])))
+    return [tuple(merged[key]) for key in order]
+
+
+def raise_input_error(errors: Sequence[tuple[str, str, str, float, int]]) -> None:
+    """Raise the :class:`ValueError` of the first of :func:`input_errors`
+    (nothing when there are none)."""
+    if not errors:
+        return
+    array, prop, first, value, count = errors[0]
+    what = dict((p, w) for p, w, _ in _CHECKED_INPUTS)[prop]
+    rule = "a mass must be positive and finite" if prop == "m" else \
+        "it must be positive and finite"
+    raise ValueError(f"array {array!r}: particle {first} has {what} {prop} = {value!r}; "
+                     f"{rule} ({count} particles are wrong)")
+
+
 class SimulationError(RuntimeError):
     """A run stopped because its state became invalid (a blow-up)."""
 
@@ -607,35 +670,24 @@ class Solver:
         coordinates that are not zero in a 1D or 2D run (where z is ignored),
         are warnings (``warn``). ``particles``: these instead of the
         solver's (the application checks each rank's before they move)."""
-        for pa in self.particles if particles is None else particles:
+        particles = self.particles if particles is None else particles
+        raise_input_error(input_errors(particles))
+        if not warn:
+            return
+        for pa in particles:
             n = pa.num_real_particles
             if n == 0:
                 continue
             props = pa.properties
             name = self._particle_name(pa)
             if "m" in props:
-                m = props["m"][:n]
-                bad = ~np.isfinite(m) | (m < 0)
-                if bad.any():
-                    i = int(np.flatnonzero(bad)[0])
-                    raise ValueError(f"array {pa.name!r}: particle {name(i)} has mass "
-                                     f"m = {float(m[i])!r}; a mass must be positive and finite "
-                                     f"({int(bad.sum())} particles are wrong)")
-                zero = m == 0
-                if warn and zero.any():
+                zero = props["m"][:n] == 0
+                if zero.any():
                     i = int(np.flatnonzero(zero)[0])
                     logger.warning("psph: array %r: %d particles have zero mass (first "
                                    "%s); they carry no density or momentum",
                                    pa.name, int(zero.sum()), name(i))
-            if "h" in props:
-                h = props["h"][:n]
-                bad = ~np.isfinite(h) | (h <= 0)
-                if bad.any():
-                    i = int(np.flatnonzero(bad)[0])
-                    raise ValueError(f"array {pa.name!r}: particle {name(i)} has smoothing "
-                                     f"length h = {float(h[i])!r}; it must be positive and finite "
-                                     f"({int(bad.sum())} particles are wrong)")
-            if warn and self.dim < 3 and "z" in props:
+            if self.dim < 3 and "z" in props:
                 z = props["z"][:n]
                 off = z != 0
                 if off.any():

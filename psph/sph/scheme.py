@@ -38,6 +38,7 @@ import argparse
 import logging
 from typing import Any, Mapping, Sequence, Union
 
+from ..base.errors import OptionError
 from ..base.kernels import CubicSpline
 from ..base.particle_array import ParticleArray
 from ..base.utils import get_particle_array_wcsph
@@ -444,7 +445,7 @@ class SchemeChooser(Scheme):
         options."""
         name = getattr(options, "scheme", None) or self.default
         if name not in self.schemes:
-            raise ValueError(f"SchemeChooser: unknown scheme {name!r}; choose one of "
+            raise OptionError(f"SchemeChooser: unknown scheme {name!r}; choose one of "
                              f"{list(self.schemes)}")
         self.scheme = self.schemes[name]
         self.scheme.consume_user_options(options)
