@@ -60,13 +60,20 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, NoReturn, Sequence, T
 import numpy as np
 
 from ..base import kernels as kernels_module
+from ..base.errors import OptionError
 from ..base.particle_array import ParticleArray
 from ..base.read_only import reads_only
 from ..parallel.communicator import Communicator, SerialCommunicator, get_communicator
 from ..parallel.guard import guard_from_start as _guard_from_start
 from . import io
 from .share import Share
-from .solver import OUTPUT_SETTINGS_WITHOUT_EFFECT, Solver
+from .solver import (
+    OUTPUT_SETTINGS_WITHOUT_EFFECT,
+    Solver,
+    input_errors,
+    merge_input_errors,
+    raise_input_error,
+)
 
 if TYPE_CHECKING:
     from ..parallel.manager import ParallelManager
@@ -352,17 +359,49 @@ def _report_interrupt(exc: KeyboardInterrupt) -> None:
         exc.psph_reported = True  # type: ignore[attr-defined]
     if get_communicator().is_parallel:
         return
+    _quiet_reported_errors()
+
+
+def _quiet_reported_errors() -> None:
+    """A serial run's uncaught exception that psph has said in its own words
+    (``psph_reported``: Ctrl-C, a failed output) ends the process with no
+    traceback after it (status 1, or 130 for Ctrl-C); the exception itself
+    goes on to the caller as before. (Under MPI the rank's hook,
+    :func:`psph.parallel.guard.install_abort_on_exception`, does this.)"""
     previous = sys.excepthook
     if getattr(previous, "psph_quiet_interrupt", False):
         return
 
     def hook(exc_type: type[BaseException], value: BaseException, tb: Any) -> None:
-        if issubclass(exc_type, KeyboardInterrupt) and getattr(value, "psph_reported", False):
-            return  # psph has said what was interrupted
+        if getattr(value, "psph_reported", False):
+            return  # psph has said what happened
         previous(exc_type, value, tb)
 
     hook.psph_quiet_interrupt = True  # type: ignore[attr-defined]
     sys.excepthook = hook
+
+
+def _report_output_failure(exc: io.OutputWriteError, comm: Communicator,
+                           log_file: str | None) -> None:
+    """An output that could not be written (a full disk) ends the run with
+    one message, as Ctrl-C does: which file, why, the last good output and
+    what to do next. Every rank raised the same error (the writer agrees on
+    it), so rank 0 says it once; an error of one rank alone (its directory)
+    is said by that rank, whose hook then ends the job. The traceback goes
+    to the log file, and to the console with ``-v`` (``--loglevel debug``)."""
+    every_rank = getattr(exc, "psph_every_rank", False)
+    if not every_rank or comm.rank == 0:
+        last = getattr(exc, "psph_last_output", None)
+        ranks = f" (on all {comm.size} ranks)" if every_rank and comm.size > 1 else ""
+        then = (f"continue with --restart {last}" if last else "run it again")
+        where = f"in {log_file}, and " if log_file else ""
+        logger.error("psph: OutputWriteError%s: %s\npsph: make room for the output (or "
+                     "write it elsewhere with -d DIR), then %s (the traceback: %son the "
+                     "console with -v)", ranks, exc, then, where)
+        logger.debug("psph: the traceback of the output that failed:", exc_info=exc)
+    exc.psph_reported = True  # type: ignore[attr-defined]
+    if not comm.is_parallel:
+        _quiet_reported_errors()
 
 
 def _enable_faulthandler() -> bool:
@@ -583,6 +622,8 @@ class Application:
         #: did not restart)
         self.wall_before: float | None = 0.0
         self._run_start: float | None = None
+        #: the log file rank 0 writes (None: none)
+        self._log_file: str | None = None
         self._run_comm = comm
         self.parallel_manager: ParallelManager | None = None
         self.nnps: Any = None
@@ -618,7 +659,12 @@ class Application:
         """Add the scene's own command-line options to ``group``."""
 
     def consume_user_options(self) -> None:
-        """Read ``self.options`` after parsing (set derived scene constants)."""
+        """Read ``self.options`` after parsing (set derived scene constants).
+
+        A value the scene cannot run with is an :class:`OptionError`
+        (``raise OptionError(f"--dx must be in (0, 0.25], got {o.dx}")``):
+        the run says it as argparse says a bad option, once, status 2. Any
+        other exception here keeps its traceback (a bug, not a bad value)."""
 
     def create_particles(self) -> list[ParticleArray]:
         """The whole scene's particle arrays (PySPH's way).
@@ -1028,13 +1074,14 @@ class Application:
             if self.comm.size > 1:
                 self.comm.barrier()
             raise CollectiveExit(0)
-        # A bad option value (a ValueError of consume_user_options) is said
-        # as argparse says a bad option, once, with status 2 on every rank;
-        # any other start-up error once too (``agreed``: the run's set-up,
-        # where every rank parses; not a post-processing's own parse).
+        # A bad option value (an OptionError of consume_user_options) is
+        # said as argparse says a bad option, once, with status 2 on every
+        # rank; any other error there (a scene's bug) with its traceback,
+        # as any other start-up error, once too (``agreed``: the run's
+        # set-up, where every rank parses; not a post-processing's own parse).
         from ..parallel.guard import agree_on_start_errors
         ranks = self.comm if agreed else SerialCommunicator()
-        with agree_on_start_errors(ranks, usage_errors=(ValueError,),
+        with agree_on_start_errors(ranks, usage_errors=(OptionError,),
                                    prog=self.arg_parse.prog):
             if self.scheme is not None:
                 self.scheme.consume_user_options(o)
@@ -1057,6 +1104,7 @@ class Application:
             if getattr(h, "_psph", False):
                 root.removeHandler(h)
                 h.close()
+        self._log_file = None
         rank = self.comm.rank
         console = logging.StreamHandler(sys.stdout)
         console.setLevel(level if rank == 0 else logging.WARNING)
@@ -1066,8 +1114,8 @@ class Application:
         root.addHandler(console)
         if rank == 0 and o.logfile != "":
             os.makedirs(self.output_dir, exist_ok=True)
-            fh = logging.FileHandler(o.logfile or os.path.join(self.output_dir,
-                                                               f"{self.fname}.log"), mode="a")
+            self._log_file = o.logfile or os.path.join(self.output_dir, f"{self.fname}.log")
+            fh = logging.FileHandler(self._log_file, mode="a")
             fh.setLevel(logging.DEBUG)
             fh.setFormatter(_LogFileFormatter())
             fh._psph = True  # type: ignore[attr-defined]
@@ -1232,7 +1280,16 @@ class Application:
                             "search", type(self.nnps).__name__)
             # (this rank's particles, before they move: the errors of
             # Solver.check_inputs said once, not once per rank)
-            solver.check_inputs(self.particles, warn=False)
+            wrong = input_errors(self.particles)
+            if not (per_rank and self.comm.size > 1):
+                raise_input_error(wrong)
+        if per_rank and self.comm.size > 1:
+            # Each rank has its own share: the run's count of wrong
+            # particles and its first one (of the lowest rank), said once.
+            wrong = merge_input_errors(self.comm.allgather(wrong),  # collective
+                                       [pa.name for pa in self.particles])
+            with agree_on_start_errors(self.comm):
+                raise_input_error(wrong)
         if self.comm.size > 1:
             from ..parallel.manager import ParallelManager
             if rank != 0 and not per_rank:
@@ -1613,6 +1670,8 @@ class Application:
             raise
         except BaseException as exc:
             self._write_stopped_info(start, f"{type(exc).__name__}: {exc}")
+            if isinstance(exc, io.OutputWriteError):
+                _report_output_failure(exc, self.comm, self._log_file)
             raise
         finally:
             if self.probes is not None:
