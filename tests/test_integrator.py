@@ -460,3 +460,37 @@ def test_symplectic_integrators_on_ranks_equal_serial(name):
                 + compare_by_gid(a, b, props=("p",), rtol=1e-10))
 
     on_root(comm, check)
+
+
+class _SpringForceAlone(Equation):
+    """a = -omega^2 x, and nothing written into ax, ay, az."""
+
+    def loop(self, d_idx, d_x, d_y, d_au, d_av):
+        d_au[d_idx] = -4.0 * d_x[d_idx]
+        d_av[d_idx] = -4.0 * d_y[d_idx]
+
+
+def test_verlet_without_an_equation_writing_the_transport_velocity_is_refused():
+    """VerletSymplecticWCSPHStep drifts its second half with ax, ay, az: with
+    no equation writing them the step would silently drift half as far
+    (PySPH's does too). The set-up names the stepper, the array and the fix;
+    with Python among the groups (which may write them) it is not refused."""
+    pa = make_particles()
+    kernel = CubicSpline(dim=2)
+    nnps = LinkedListNNPS(2, [pa], radius_scale=kernel.radius_scale)
+    with pytest.raises(ValueError, match=r"VerletSymplecticWCSPHStep of array 'fluid' steps "
+                                         r"with ax, ay, az, which no equation writes.*"
+                                         r"XSPHCorrection\('fluid', \['fluid'\]\)"):
+        PECIntegrator(fluid=VerletSymplecticWCSPHStep()).setup(
+            [pa], [_SpringForceAlone("fluid")], kernel, 2, nnps)
+    from psph.sph.equation import Group
+
+    def set_transport_velocity():
+        pa.ax[:] = pa.u
+        pa.ay[:] = pa.v
+
+    integ = PECIntegrator(fluid=VerletSymplecticWCSPHStep())
+    integ.setup([pa], [Group([_SpringForceAlone("fluid")], post=set_transport_velocity)],
+                kernel, 2, nnps)
+    # the equations that write ax (Spring) pass: the order tests above run them
+    assert VerletSymplecticWCSPHStep.rates_written == ("ax", "ay", "az")

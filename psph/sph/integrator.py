@@ -125,7 +125,28 @@ class Integrator:
             ae.set_halo(halo)
         self.acceleration_eval = ae
         self.domain_updater = domain_updater
+        self._check_rates_written(ae)
         return ae
+
+    def _check_rates_written(self, ae: AccelerationEval) -> None:
+        """Refuse a stepper whose ``rates_written`` no equation writes on its
+        array (unless Python the plan does not see runs among the groups)."""
+        plan = ae.plan
+        if plan.stale_at_update is None:
+            return
+        written: dict[str, set[str]] = {}
+        for gp in plan.groups:
+            for p in gp.passes:
+                written.setdefault(p.dest, set()).update(p.writes)
+        for name, stepper in self.steppers.items():
+            needed = tuple(getattr(stepper, "rates_written", ()))
+            if needed and not set(needed) & written.get(name, set()):
+                raise ValueError(
+                    f"{type(stepper).__name__} of array {name!r} steps with "
+                    f"{', '.join(needed)}, which no equation writes on {name!r}: they would "
+                    f"keep their initial values every step; add an equation that writes "
+                    f"them (XSPHCorrection({name!r}, [{name!r}]) writes the transport "
+                    f"velocity ax = u + its correction)")
 
     def set_post_stage_callback(self, callback: Callable[[float, float, int], None]) -> None:
         """``callback(t, dt, stage)`` runs after every stage."""

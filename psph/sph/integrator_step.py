@@ -17,6 +17,12 @@ from .equation import Equation
 class IntegratorStep:
     """Base class of steppers (define ``initialize``/``stageN`` methods)."""
 
+    #: properties of which the evaluation must write at least one on the
+    #: stepper's array (checked by :meth:`~psph.sph.integrator.Integrator.setup`
+    #: when no Python runs among the groups): a stage that reads a rate
+    #: nothing writes would silently step with its initial value
+    rates_written: tuple[str, ...] = ()
+
     def parameters(self) -> dict[str, Any]:
         """Numeric attributes available as ``self.<name>`` in compiled stages."""
         return Equation.parameters(self)  # type: ignore[arg-type]
@@ -535,6 +541,11 @@ class VerletSymplecticWCSPHStep(IntegratorStep):
     (zero when ``ax`` is the velocity). The density is not integrated:
     compute it by summation (``SummationDensity``), as in PySPH.
 
+    An equation must write ``ax, ay, az`` at every evaluation
+    (``XSPHCorrection``, or ``ax = u``): with none, :math:`\delta\mathbf{u} =
+    -\mathbf{u}^n` would halve the drift (PySPH's drifts half as far too);
+    :meth:`~psph.sph.integrator.Integrator.setup` refuses it, naming the array.
+
     Symplectic and second order for forces that depend on the positions
     alone; a force that depends on the velocity (viscosity) is evaluated
     with :math:`\mathbf{u}^n`, which makes that term first order.
@@ -544,6 +555,8 @@ class VerletSymplecticWCSPHStep(IntegratorStep):
     on a spring, its energy grow without bound (docs/porting.md). Both agree
     to round-off when ``ax`` is a velocity that does not change in the step.
     """
+
+    rates_written = ("ax", "ay", "az")
 
     def stage1(self, d_idx, d_x, d_y, d_z, d_u, d_v, d_w, dt):
         dtb2 = 0.5 * dt
