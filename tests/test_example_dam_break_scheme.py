@@ -22,6 +22,17 @@ def run(script, out, *args, env=None):
                           env=env)
 
 
+def test_a_bad_scheme_option_value_is_said_as_argparse_says_it(tmp_path):
+    """``--alpha -1`` (the scheme refuses it): one line, status 2, no
+    traceback, as before OptionError was the only bad option value."""
+    proc = run(EXAMPLE, tmp_path, "--alpha", "-1", "--max-steps", "1")
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 2, text
+    assert "Traceback" not in text, text
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "dam_break_scheme.py: error: WCSPHScheme: alpha must not be negative, got -1.0"), text
+
+
 def test_dam_break_scheme_smoke(tmp_path):
     proc = run(EXAMPLE, tmp_path, "--max-steps", "30", "--pfreq", "10", "--dx", "0.05")
     assert proc.returncode == 0, proc.stderr

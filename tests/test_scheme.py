@@ -658,6 +658,37 @@ def test_chooser_default_and_switch():
     assert "cs" in fluid.properties
 
 
+def test_a_bad_value_of_a_schemes_option_is_an_option_error():
+    """``--alpha -1`` is refused by the scheme's own check: an OptionError
+    (the run says it as argparse says a bad option, status 2), for each
+    scheme that takes its parameters from the command line; the same value
+    given to the constructor stays a plain ValueError."""
+    from psph.base.errors import OptionError
+    from psph.sph.iisph import IISPHScheme
+    from psph.sph.scheme import AdamiHuAdamsScheme, TVFScheme
+    from psph.sph.wc.edac import EDACScheme
+
+    both = dict(fluids=["fluid"], solids=["wall"], dim=2)
+    cases = [
+        (make_scheme(), ["--alpha", "-1"], "WCSPHScheme: alpha must not be negative"),
+        (TVFScheme(**both, rho0=1.0, c0=10.0, nu=0.0, p0=1.0, pb=1.0, h0=0.1),
+         ["--alpha", "-1"], "TVFScheme: alpha must not be negative"),
+        (AdamiHuAdamsScheme(**both, rho0=1.0, c0=10.0, nu=0.0, h0=0.1, gamma=7.0),
+         ["--alpha", "-1"], "AdamiHuAdamsScheme: alpha must not be negative"),
+        (EDACScheme(**both, c0=10.0, nu=0.0, rho0=1.0), ["--alpha", "-1"],
+         "EDACScheme: alpha must not be negative"),
+        (IISPHScheme(**both, rho0=1.0, nu=0.0), ["--omega", "-1"],
+         "IISPHScheme: omega must be positive"),
+    ]
+    for scheme, argv, message in cases:
+        with pytest.raises(OptionError, match=message) as info:
+            parse(scheme, argv)
+        assert isinstance(info.value.__cause__, ValueError)
+    with pytest.raises(ValueError, match="alpha must not be negative") as info:
+        make_scheme(alpha=-1.0)
+    assert not isinstance(info.value, OptionError)
+
+
 def test_chooser_errors():
     with pytest.raises(ValueError, match="default scheme 'x' is not one of"):
         SchemeChooser(default="x", a=make_scheme())

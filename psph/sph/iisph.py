@@ -578,8 +578,7 @@ class IISPHScheme(Scheme):
                           default=None)
 
     def consume_user_options(self, options: Any) -> None:
-        self.configure(**{n: self._smart_getattr(options, n)
-                          for n in ("omega", "tolerance", "debug")})
+        self._configure_from_options(options, ("omega", "tolerance", "debug"))
 
     def configure_solver(self, kernel: Any = None, integrator_cls: type | None = None,
                          extra_steppers: Mapping[str, Any] | None = None,

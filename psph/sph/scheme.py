@@ -353,6 +353,23 @@ class Scheme:
         value = getattr(obj, var, None)
         return getattr(self, var) if value is None else value
 
+    def _configure_from_options(self, options: argparse.Namespace,
+                                names: Sequence[str]) -> None:
+        """:meth:`configure` with the parameters ``names`` taken from the
+        parsed command line (those not given keep their values). A value
+        that :meth:`attributes_changed` refuses (``--alpha -1``) is a bad
+        option value: an :class:`~psph.base.errors.OptionError`, which the
+        run says as argparse says a bad option (once, status 2), not a
+        traceback."""
+        values = {n: self._smart_getattr(options, n) for n in names}
+        try:
+            self.configure(**values)
+        except OptionError:
+            raise
+        except ValueError as exc:
+            # (configure's checks of the values the command line gave)
+            raise OptionError(str(exc)) from exc
+
 
 class UnavailableScheme(Scheme):
     """A PySPH scheme that psph does not have: it takes PySPH's constructor
@@ -735,7 +752,7 @@ class WCSPHScheme(Scheme):
         """Take every option that was given; the others keep their values."""
         names = ["gamma", "tensile_correction", "hg_correction", "update_h", "delta_sph",
                  "alpha", "beta", "delta", "summation_density", "wall", "wall_slip"]
-        self.configure(**{n: self._smart_getattr(options, n) for n in names})
+        self._configure_from_options(options, names)
 
     # -- solver ---------------------------------------------------------------------------
     def get_timestep(self, cfl: float = 0.5) -> float:
@@ -1038,7 +1055,7 @@ class TVFScheme(Scheme):
                            default=None, help="time over which the body force is ramped up")
 
     def consume_user_options(self, options: argparse.Namespace) -> None:
-        self.configure(**{n: self._smart_getattr(options, n) for n in ("alpha", "tdamp")})
+        self._configure_from_options(options, ("alpha", "tdamp"))
 
     # -- solver ---------------------------------------------------------------------------
     def get_timestep(self, cfl: float = 0.25) -> float:
@@ -1232,8 +1249,7 @@ class AdamiHuAdamsScheme(TVFScheme):
                            default=None, help="gamma of the Tait equation of state")
 
     def consume_user_options(self, options: argparse.Namespace) -> None:
-        self.configure(**{n: self._smart_getattr(options, n)
-                          for n in ("alpha", "tdamp", "gamma")})
+        self._configure_from_options(options, ("alpha", "tdamp", "gamma"))
 
     def _fluid_stepper(self) -> Any:
         return WCSPHStep()

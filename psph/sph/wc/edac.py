@@ -838,7 +838,7 @@ class EDACScheme(Scheme):
 
     def consume_user_options(self, options: Any) -> None:
         names = ("alpha", "edac_alpha", "clamp_p", "bql", "tdamp")
-        self.configure(**{n: self._smart_getattr(options, n) for n in names})
+        self._configure_from_options(options, names)
 
     # -- solver ---------------------------------------------------------------------------
     def configure_solver(self, kernel: Any = None, integrator_cls: type | None = None,
