@@ -7,7 +7,8 @@ shear wave. ``--integrator`` picks ``leapfrog`` (LeapFrogIntegrator and
 LeapFrogStep, the continuity equation, XSPH's correction alone), ``pefrl``
 (PEFRLIntegrator and PEFRLStep, the same equations), ``verlet`` or
 ``vverlet`` (PECIntegrator with VerletSymplecticWCSPHStep or
-VelocityVerletSymplecticWCSPHStep, the summation density, XSPH).
+VelocityVerletSymplecticWCSPHStep, the summation density, XSPH);
+``--grow-mass`` adds a Python stage (``py_stage1``) that scales the masses.
 
 ``python tests/integrator_app.py --integrator pefrl -d DIR --max-steps 20``
 """
@@ -42,12 +43,20 @@ C0 = 10.0
 INTEGRATORS = ("leapfrog", "pefrl", "verlet", "vverlet")
 
 
+def _grow_mass(self, dest, t, dt):
+    """A Python stage (PySPH's py_stage1): the masses, which no compiled pass
+    writes and the neighbour sums read, grow by 0.1 % a step."""
+    dest.m[:] *= 1.001
+
+
 class SymplecticShear(Application):
     """The periodic shear wave stepped by a symplectic integrator."""
 
     def add_user_options(self, group):
         group.add_argument("--nx", type=int, default=16)
         group.add_argument("--integrator", choices=INTEGRATORS, default="pefrl")
+        group.add_argument("--grow-mass", action="store_true",
+                           help="a Python stage (py_stage1) scales every mass by 1.001")
 
     def create_domain(self):
         return DomainManager(xmin=0.0, xmax=1.0, ymin=0.0, ymax=1.0,
@@ -78,6 +87,11 @@ class SymplecticShear(Application):
             integrator = PECIntegrator(fluid=VerletSymplecticWCSPHStep())
         else:
             integrator = PECIntegrator(fluid=VelocityVerletSymplecticWCSPHStep())
+        if self.options.grow_mass:
+            stepper = integrator.steppers["fluid"]
+            grown = type("MassGrowing" + type(stepper).__name__, (type(stepper),),
+                         {"py_stage1": _grow_mass})()
+            integrator = type(integrator)(fluid=grown)
         dx = 1.0 / self.options.nx
         return Solver(dim=2, integrator=integrator, kernel=CubicSpline(dim=2),
                       dt=0.2 * 1.2 * dx / C0, tf=1.0, adaptive_timestep=False, pfreq=25)

@@ -24,6 +24,7 @@ from psph.sph.integrator_step import (
     PEFRL_LAMBDA,
     PEFRL_XI,
     EulerStep,
+    IntegratorStep,
     LeapFrogStep,
     OneStageRigidBodyStep,
     PEFRLStep,
@@ -425,13 +426,17 @@ def test_leapfrog_on_an_array_without_the_energy_names_what_is_missing():
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("name", ["leapfrog", "pefrl", "verlet", "vverlet"])
-def test_symplectic_integrators_on_ranks_equal_serial(name):
+@pytest.mark.parametrize("name, extra", [("leapfrog", []), ("pefrl", []), ("verlet", []),
+                                         ("vverlet", []), ("pefrl", ["--grow-mass"])])
+def test_symplectic_integrators_on_ranks_equal_serial(name, extra):
     """The PySPH-style periodic shear wave of tests/integrator_app.py, 20
     steps of each symplectic integrator (PEFRL: four evaluations and five
     domain updates a step), on this job's ranks equals its serial run by gid
     to round-off (the pressure to its state equation's amplification,
-    c0^2 / max |p| ~ 10^3, of the density's)."""
+    c0^2 / max |p| ~ 10^3, of the density's). With ``--grow-mass`` a Python
+    stage writes the masses, which no compiled pass writes: the domain
+    updates must then refresh everything on the copies (narrowed to what the
+    plan writes, the copies kept the old masses: 1e-3 off in v)."""
     import os
     import sys
 
@@ -443,7 +448,7 @@ def test_symplectic_integrators_on_ranks_equal_serial(name):
     comm = get_communicator()
     base = shared_dir(comm)
     script = os.path.join(ROOT, "tests", "integrator_app.py")
-    args = ["--integrator", name, "--max-steps", "20", "--pfreq", "20"]
+    args = ["--integrator", name, *extra, "--max-steps", "20", "--pfreq", "20"]
     on_root(comm, lambda: run_serial(script, ["-d", os.path.join(base, "serial"), *args]))
     sys.path.insert(0, os.path.join(ROOT, "tests"))
     from integrator_app import SymplecticShear
@@ -456,7 +461,7 @@ def test_symplectic_integrators_on_ranks_equal_serial(name):
         b = io.get_files(os.path.join(base, "parallel"), "symplectic")[-1]
         if not os.path.basename(a) == os.path.basename(b) == "symplectic_20.hdf5":
             return [f"last outputs {a} and {b}"]
-        return (compare_by_gid(a, b, props=("x", "y", "u", "v", "rho"), rtol=1e-12)
+        return (compare_by_gid(a, b, props=("x", "y", "u", "v", "rho", "m"), rtol=1e-12)
                 + compare_by_gid(a, b, props=("p",), rtol=1e-10))
 
     on_root(comm, check)
@@ -494,3 +499,65 @@ def test_verlet_without_an_equation_writing_the_transport_velocity_is_refused():
                 kernel, 2, nnps)
     # the equations that write ax (Spring) pass: the order tests above run them
     assert VerletSymplecticWCSPHStep.rates_written == ("ax", "ay", "az")
+
+
+class _PyStage1Step(IntegratorStep):
+    """PySPH's Python stage before the compiled one (its test's S1Step)."""
+
+    def py_stage1(self, dest, t, dt):
+        self.called_with1 = (t, dt)
+        dest.u[:] = 1.0
+
+    def stage1(self, d_idx, d_u, d_au, dt):
+        d_u[d_idx] += d_au[d_idx] * dt * 0.5
+
+    def stage2(self, d_idx, d_x, d_u, d_au, dt):
+        d_u[d_idx] += 0.5 * dt * d_au[d_idx]
+        d_x[d_idx] += dt * d_u[d_idx]
+
+
+class _PyStages12Step(_PyStage1Step):
+    def py_stage2(self, dest, t, dt):
+        self.called_with2 = (t, dt)
+        dest.u[:] += 0.5
+
+
+class _OnlyPythonStep(IntegratorStep):
+    def py_stage1(self, dest, t, dt):
+        self.called_with1 = (t, dt)
+        dest.x[:] = 0.0
+        dest.u[:] = 1.0
+
+    def py_stage2(self, dest, t, dt):
+        self.called_with2 = (t, dt)
+        dest.u[:] += 0.5
+        dest.x[:] += 0.5
+
+
+class _MinusX(Equation):
+    """a = -x (PySPH's SHM)."""
+
+    def initialize(self, d_idx, d_x, d_au):
+        d_au[d_idx] = -d_x[d_idx]
+
+
+@pytest.mark.parametrize("stepper, x, u, calls", [
+    (_PyStage1Step(), 1.5, 0.5, {"called_with1": (0.0, 1.0)}),
+    (_PyStages12Step(), 2.0, 1.0, {"called_with1": (0.0, 1.0), "called_with2": (0.5, 1.0)}),
+    (_OnlyPythonStep(), 0.5, 1.5, {"called_with1": (0.0, 1.0), "called_with2": (0.5, 1.0)}),
+])
+def test_python_stages_run_before_the_compiled_ones_at_the_stages_time(stepper, x, u, calls):
+    """PySPH's ``py_stage<N>(dest, t, dt)`` of a stepper runs on its array
+    before the compiled stage of that name (or alone), told the time the
+    stages have reached; psph ignored them. One leap-frog step of dt = 1 on
+    x'' = -x from x = 1: the figures of PySPH 1.0b2's own tests."""
+    pa = get_particle_array(name="fluid", x=[1.0], u=[0.0], h=[1.0], m=[1.0])
+    kernel = CubicSpline(dim=1)
+    integrator = LeapFrogIntegrator(fluid=stepper)
+    integrator.setup([pa], [_MinusX("fluid")], kernel, 1,
+                     LinkedListNNPS(1, [pa], radius_scale=kernel.radius_scale))
+    integrator.step(0.0, 1.0)
+    assert (pa.x[0], pa.u[0]) == pytest.approx((x, u), abs=1e-14)
+    for name, value in calls.items():
+        assert getattr(stepper, name) == value
+    assert integrator.stage_names() == ["stage1", "stage2"]

@@ -1047,12 +1047,14 @@ class Solver:
         :func:`~psph.base.read_only.writes_only`: enforced) say; None when
         something may write anything: Python among the groups, a user's
         integrator class (its ``one_timestep``) or a callback that declares
-        nothing."""
+        nothing, or a stepper's Python stage (``py_stage1``)."""
         plan = self._ae.plan
         if plan.stale_at_update is None:
             return None
         if not type(self._integ).__module__.startswith("psph."):
             return None
+        if getattr(self._integ, "python_stages", dict)():
+            return None  # (a stepper's py_<stage> may write anything)
         callbacks = list(self.pre_step_callbacks) + list(self.post_step_callbacks) + \
             list(getattr(self._integ, "post_stage_callbacks", []))
         declared = union_of_writes(callbacks)

@@ -86,6 +86,10 @@ class Integrator:
         self.post_stage_callbacks: list[Callable[[float, float, int], None]] = []
         self.t = 0.0
         self.dt = 0.0
+        # the time the stages have reached (PySPH's: what the last
+        # post-stage call said), given to the steppers' py_<stage> methods
+        self._stage_time = 0.0
+        self._python_stages: dict[str, list[tuple[str, Callable[..., Any]]]] = {}
         self.particles: list[Any] = []
 
     def __repr__(self) -> str:
@@ -94,13 +98,15 @@ class Integrator:
 
     # -- set-up ---------------------------------------------------------------------
     def stage_names(self) -> list[str]:
-        """The stepper methods to compile: ``initialize`` and ``stage<N>``."""
+        """The stages the steppers have: ``initialize`` and ``stage<N>``
+        (compiled), also those given only as ``py_<stage>`` methods."""
         names = set()
         for st in self.steppers.values():
             for attr in dir(st):
-                if (attr == "initialize" or _STAGE.match(attr)) and \
+                name = attr[3:] if attr.startswith("py_") else attr
+                if (name == "initialize" or _STAGE.match(name)) and \
                         callable(getattr(st, attr)):
-                    names.add(attr)
+                    names.add(name)
         def order(name: str) -> tuple[bool, int]:
             m = _STAGE.match(name)
             return (name != "initialize", int(m.group(1)) if m else 0)
@@ -125,6 +131,7 @@ class Integrator:
             ae.set_halo(halo)
         self.acceleration_eval = ae
         self.domain_updater = domain_updater
+        self._python_stages = self.python_stages()
         self._check_rates_written(ae)
         return ae
 
@@ -153,9 +160,31 @@ class Integrator:
         self.post_stage_callbacks.append(callback)
 
     # -- the building blocks ----------------------------------------------------------
+    def python_stages(self) -> dict[str, list[tuple[str, Callable[..., Any]]]]:
+        """Stage name -> ``[(array, stepper.py_<stage>)]``: PySPH's Python
+        stage methods, ``py_stage1(self, dest, t, dt)``, which run on the
+        array (its local particles) before the compiled stage of the same
+        name, at the time the stages have reached, as in PySPH."""
+        out: dict[str, list[tuple[str, Callable[..., Any]]]] = {}
+        for array in sorted(self.steppers):
+            stepper = self.steppers[array]
+            for attr in dir(stepper):
+                name = attr[3:]
+                if attr.startswith("py_") and (name == "initialize" or _STAGE.match(name)) \
+                        and callable(getattr(stepper, attr)):
+                    out.setdefault(name, []).append((array, getattr(stepper, attr)))
+        return out
+
     def _stage(self, name: str) -> None:
-        assert self.acceleration_eval is not None, "Integrator.setup was not called"
-        self.acceleration_eval.run_stage(name, self.t, self.dt)
+        ae = self.acceleration_eval
+        assert ae is not None, "Integrator.setup was not called"
+        hooks = self._python_stages.get(name)
+        if hooks:
+            ae._finish_refresh()  # (a refresh in flight completes first)
+            arrays = {pa.name: pa for pa in self.particles}
+            for array, hook in hooks:
+                hook(arrays[array], self._stage_time, self.dt)
+        ae.run_stage(name, self.t, self.dt)
 
     def initialize(self) -> None:
         """Run the steppers' ``initialize`` (store the start-of-step state)."""
@@ -228,6 +257,7 @@ class Integrator:
 
     def do_post_stage(self, stage_dt: float, stage: int) -> None:
         """Call the post-stage callbacks with the time reached by the stage."""
+        self._stage_time = self.t + stage_dt
         if self.post_stage_callbacks:
             self.flush_domain()  # callbacks may look at the copies
             run_callbacks(self.post_stage_callbacks, self.particles, self.t + stage_dt,
@@ -241,6 +271,7 @@ class Integrator:
     def step(self, t: float, dt: float) -> None:
         """Advance the particles from ``t`` to ``t + dt``."""
         self.t, self.dt = t, dt
+        self._stage_time = t
         self.one_timestep(t, dt)
 
     def one_timestep(self, t: float, dt: float) -> None:
