@@ -210,6 +210,10 @@ def test_plot_of_a_3d_file_other_views(tmp_path, monkeypatch, capsys):
     assert "section y = 5" in err and "holds no particle" in err and "tank_0.hdf5" in err
     assert main(["plot", path, "--axes", "xx", "-o", out]) == 1
     assert "--axes 'xx'" in capsys.readouterr().err
+    # A section with a projection: an error, not the place silently dropped.
+    assert main(["plot", path, "--section", "0.25", "--thickness", "inf", "-o", out]) == 1
+    err = capsys.readouterr().err
+    assert "--section 0.25 with --thickness inf" in err and "tank_0.hdf5" in err, err
 
 
 def test_plot_of_a_2d_file_is_unchanged_by_the_section_options(run_dir, monkeypatch, capsys):

@@ -189,7 +189,7 @@ def make_parser() -> argparse.ArgumentParser:
                     "xz in 3D)")
     pl.add_argument("--section", type=float, default=None,
                     help="3D: where the section crosses the third axis (default the "
-                    "middle of the particles)")
+                    "middle of the particles; not with --thickness inf)")
     pl.add_argument("--thickness", type=float, default=None,
                     help="3D: the section's width (default the largest smoothing length "
                     "h); inf draws every particle (walls faint, behind)")

@@ -100,7 +100,7 @@ def plot_view(arrays: Mapping[str, Any], parameters: Mapping[str, Any],
         in 2D, ``"xz"`` in 3D.
     section
         3D: where the section crosses the third axis (default the middle of
-        the particles' extent along it).
+        the particles' extent along it); not with ``thickness=inf``.
     thickness
         3D: the slab's width (default the largest smoothing length ``h`` of
         the particles, one or two layers); ``inf`` draws every particle (a
@@ -119,6 +119,12 @@ def plot_view(arrays: Mapping[str, Any], parameters: Mapping[str, Any],
     if thickness is not None and not (thickness > 0):
         raise PlotViewError(f"--thickness {thickness}: a width > 0 (inf: every particle)")
     projection = normal is None or (thickness is not None and math.isinf(thickness))
+    if normal is not None and projection and section is not None:
+        # (an infinite slab is everywhere: the place asked for would be
+        # silently dropped from the plot and its title)
+        raise PlotViewError(f"--section {section:g} with --thickness inf: the projection "
+                            "draws every particle, at no section; give a finite "
+                            "--thickness for a section there, or leave --section out")
     if not projection and live:
         assert normal is not None
         coords = np.concatenate([pa.get(normal) for pa in live.values()])
