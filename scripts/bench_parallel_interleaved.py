@@ -152,7 +152,10 @@ def worker(dx: float, cycles: int, block: int, out: str, extra: list[str],
         half.setup(example_argv(dx * math.sqrt(2.0), os.path.join(out, f"half{world.rank}"),
                                 extra))
     parallel = timed(parallel_clock)(fname="dam_break", comm=world)
-    parallel.setup(example_argv(dx, os.path.join(out, "parallel"), extra))
+    # (with --ab-overlap the module has the split passes the overlap
+    # completes its refreshes between, as --overlap-halo compiles them)
+    parallel.setup(example_argv(dx, os.path.join(out, "parallel"),
+                                [*extra, "--overlap-halo"] if ab_overlap else extra))
     if parallel.comm.size != 2 or serial.comm.size != 1:
         raise SystemExit("bench_parallel_interleaved: the runs did not get 2 and 1 ranks")
 

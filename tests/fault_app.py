@@ -10,6 +10,8 @@ rank when -1):
 - ``raise``: a ``RuntimeError`` in ``post_step``;
 - ``nan-x``: ``post_step`` sets the first particle's x to NaN;
 - ``create``: a ``RuntimeError`` in ``create_particles`` (at start-up);
+- ``no-property``: the fluid lacks ``arho``, which the equations write
+  (an error of the equations' planning, every rank's alike);
 - ``options-bug``: a numpy broadcast error (a ``ValueError``, a bug of the
   scene's, not a bad option value) in ``consume_user_options``;
 - ``disk-full``: the output files from step ``--fault-step`` on cannot be
@@ -102,6 +104,8 @@ class FaultyShear(PeriodicShear):
             fluid.m[3] = bad[self.options.bad_mass]
         if self.options.z_offset:
             fluid.z[:] = self.options.z_offset
+        if o.fault == "no-property":
+            fluid.remove_property("arho")
         return [fluid]
 
     def post_step(self, solver):

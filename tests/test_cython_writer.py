@@ -333,13 +333,15 @@ def test_the_module_declares_no_typed_memoryview(openmp):
 def test_a_pass_where_a_refresh_completes_has_its_two_parts_apart(openmp):
     """The pass whose pairwise loops run before a posted refresh completes
     (the plan's overlaps) is also written as ``pass_<i>_pairs`` and
-    ``pass_<i>_rest``: the same calls as the whole pass, in its order."""
+    ``pass_<i>_rest``: the same calls as the whole pass, in its order; only
+    for a run that overlaps its refreshes (``split_passes``)."""
     from test_plan import _overlap_plan
 
     plan, passes = _overlap_plan()
     (split, parts), = plan.overlaps.values()
     assert parts
-    src = write_cython(plan, openmp=openmp)
+    assert "_pairs(self, double t, double dt)" not in write_cython(plan, openmp=openmp)
+    src = write_cython(plan, openmp=openmp, split_passes=True)
 
     def body(name):
         start = src.index(f"    def {name}(self, double t, double dt):")

@@ -184,3 +184,24 @@ def test_a_restarted_part_says_its_steps_and_the_runs_and_why_no_front_rms(tmp_p
                       "--no-plot")
     assert proc.returncode == 0, proc.stderr
     assert line in proc.stdout.splitlines(), proc.stdout
+
+
+def test_the_split_passes_are_compiled_only_for_overlap_halo(tmp_path):
+    """With Adami walls, the fluid's pass that the walls' refresh completes
+    inside has its two parts (``pass_<i>_pairs``, ``pass_<i>_rest``) in the
+    module only with --overlap-halo, which alone uses them: without it
+    they were compiled too (+6 % source, a slower first start)."""
+    import re
+
+    sources = {}
+    for overlap in (False, True):
+        proc = run_script("dam_break", tmp_path / f"out{overlap}", "--print-source",
+                          "--no-plot", "--dx", "0.05",
+                          *(["--overlap-halo"] if overlap else []))
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        sources[overlap] = proc.stdout
+    split = re.compile(r"def (pass_\d+)_(pairs|rest)\(")
+    assert not split.findall(sources[False])
+    found = split.findall(sources[True])
+    assert sorted(part for _, part in found) == ["pairs", "rest"], found
+    assert f"def {found[0][0]}(" in sources[False]  # the whole pass, in both

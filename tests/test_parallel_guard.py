@@ -447,3 +447,73 @@ def test_the_ranks_wrong_inputs_merge_into_the_runs():
     assert merge_input_errors(per_rank, ["fluid", "wall"]) == [
         ("fluid", "m", "gid 10", -1.0, 6), ("fluid", "h", "gid 3", 0.0, 6),
         ("wall", "h", "gid 40", 0.0, 1)]
+
+
+#: SIGINT while a weakref callback runs (as h5py's do) before step {step}, on
+#: every rank: Python drops the KeyboardInterrupt there ("Exception ignored")
+SIGINT_IN_WEAKREF_CALLBACK = """
+    import signal, sys, weakref
+    sys.path.insert(0, {tests!r})
+    from periodic_app import PeriodicShear
+    from psph.solver.tools import Tool
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # (as in a terminal)
+
+    class Thing:
+        pass
+
+    class CtrlC(Tool):
+        def pre_step(self, solver):
+            if solver.count == {step} - 1:
+                thing = Thing()
+                ref = weakref.ref(thing, lambda r: signal.raise_signal(signal.SIGINT))
+                del thing
+                assert ref() is None
+
+    class App(PeriodicShear):
+        def create_tools(self):
+            return [CtrlC()]
+
+    App(fname="periodic").run(["--nx", "8", "-q", "--no-progress", "--max-steps", "6",
+                               "--pfreq", "1", "-d", "out"])
+    print("not reached", flush=True)
+"""
+
+
+@pytest.mark.parametrize("ranks", [1, 2, 3])
+@pytest.mark.parametrize("step", [3, 6])
+def test_a_ctrl_c_dropped_in_a_weakref_callback_is_not_printed_and_stops_the_run(
+        tmp_path, ranks, step):
+    """Ctrl-C under MPI printed ``Exception ignored in ... KeyboardInterrupt``
+    and its traceback on some ranks (h5py's weakref callbacks): the
+    interrupt, noted by psph's handler, stops the run before its next step,
+    so that traceback is left out. One dropped in the last step (6 of 6)
+    stops the run too as the loop ends (it ran on to a normal end)."""
+    script = tmp_path / "ctrl_c.py"
+    script.write_text(textwrap.dedent(SIGINT_IN_WEAKREF_CALLBACK.format(
+        tests=os.path.join(ROOT, "tests"), step=step)))
+    launch = mpiexec_command(ranks) if ranks > 1 else []
+    out = subprocess.run([*launch, sys.executable, str(script)], env=clean_env(),
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    text = out.stdout + out.stderr
+    assert out.returncode != 0, text
+    assert "Exception ignored" not in text and "Traceback" not in text, text
+    # (the step it came in is made; the next one is not)
+    assert f"psph: interrupted (Ctrl-C) at iteration {step}, t = " in text, text
+    assert "not reached" not in text, text
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_an_error_in_planning_the_equations_is_said_once(tmp_path, ranks):
+    """An error after the agreed start-up blocks, in the solver's set-up (an
+    equation's property the particles lack: every rank plans alike) was
+    printed by every rank, traceback and all. Now the ranks agree on it
+    before the compile: one traceback, one line naming it, status 1."""
+    out, text = run_fault_app(tmp_path, ranks, "--fault", "no-property")
+    assert out.returncode == 1, text
+    assert text.count("Traceback") == 1 and "failed:" not in text, text
+    assert out.stderr.rstrip().splitlines()[-1] == (
+        f"psph: the run could not start on all {ranks} ranks: CodeGenerationError: "
+        f"ContinuityEquation.initialize ({ROOT}/psph/sph/basic_equations.py, line 67): "
+        "particle array 'fluid' has no property 'arho' (did you mean 'rho'? or add it with "
+        "fluid.add_property('arho')); the whole job ends"), text

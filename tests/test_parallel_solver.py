@@ -387,18 +387,23 @@ def _recorded(call, name, events):
     return recorded
 
 
-def _adami_run(base, overlap, events=None, steps=12):
+def _adami_run(base, overlap, events=None, steps=12, later=False):
     """The dam break with Adami walls on the ranks, its cut fixed by the cost
     model (--deterministic), the walls' refresh overlapped or not; with
     ``events``, the posts and waits of refreshes and the passes of the
-    evaluation in order. Returns each local particle's values by gid."""
+    evaluation in order; ``later``: the overlap turned on after set-up, in a
+    module compiled without it (without the split passes). Returns each
+    local particle's values by gid."""
     comm = get_communicator()
     app = dam_break_app()(fname="dam_break")
-    app.setup(["-q", "--no-plot", "-d", os.path.join(base, f"adami-{overlap}"), "--dx",
-               "0.04", "--max-steps", str(steps), "--disable-output", "--deterministic",
-               *(["--overlap-halo"] if overlap else [])])
+    app.setup(["-q", "--no-plot", "-d", os.path.join(base, f"adami-{overlap}-{later}"),
+               "--dx", "0.04", "--max-steps", str(steps), "--disable-output",
+               "--deterministic", *(["--overlap-halo"] if overlap and not later else [])])
     ae = app.solver.integrator.acceleration_eval
-    assert ae.overlap_refreshes is overlap
+    assert ae.overlap_refreshes is (overlap and not later)
+    assert ae.split_passes is (overlap and not later)
+    if later:
+        ae.overlap_refreshes = overlap
     if events is not None:
         names = [p.name for gp in ae.plan.groups for p in gp.passes]
         names += [f"{n}_{part}" for n in names for part in ("pairs", "rest")]
@@ -452,6 +457,33 @@ def test_the_walls_refresh_travels_while_the_fluids_pairs_run_bit_for_bit():
             if not np.array_equal(values, overlapped[name][prop]):
                 problems.append(f"{name}.{prop} differs from the refresh made where posted")
     assert_all_ranks(comm, problems, "overlapped refresh")
+
+
+@pytest.mark.mpi
+def test_an_overlap_turned_on_without_the_split_passes_completes_before_the_pass():
+    """A module compiled without --overlap-halo has no split passes (they
+    are compiled only for it); the overlap turned on later completes the
+    walls' refresh before the fluid's whole pass instead, bit for bit."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    events = []
+    app, late = _adami_run(base, True, events, later=True)
+    _, blocking = _adami_run(base, False)
+    plan = app.solver.integrator.acceleration_eval.plan
+    (posted_after, (split, _)), = plan.overlaps.items()
+    problems = []
+    if hasattr(app.solver.integrator.acceleration_eval.runner._runner, f"pass_{split}_pairs"):
+        problems.append("the module has the split passes")
+    want = [f"pass_{posted_after}", "ialltoallv_bytes", "wait_exchange", f"pass_{split}"]
+    found = [e for e in events if e in want]
+    evaluations = found.count(f"pass_{posted_after}")
+    if evaluations < 12 or found != want * evaluations:
+        problems.append(f"{evaluations} evaluations, calls {found[:12]}")
+    for name, props in blocking.items():
+        for prop, values in props.items():
+            if not np.array_equal(values, late[name][prop]):
+                problems.append(f"{name}.{prop} differs from the refresh made where posted")
+    assert_all_ranks(comm, problems, "overlap without the split passes")
 
 
 @pytest.mark.mpi

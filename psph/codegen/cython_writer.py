@@ -149,7 +149,8 @@ def _python_hooks(plan: ModulePlan) -> bool:
 class CythonWriter:
     """Write the Cython source of a module plan."""
 
-    def __init__(self, plan: ModulePlan, openmp: bool = False) -> None:
+    def __init__(self, plan: ModulePlan, openmp: bool = False,
+                 split_passes: bool = False) -> None:
         self.plan = plan
         self.openmp = openmp
         self.dim = plan.dim
@@ -172,7 +173,8 @@ class CythonWriter:
             self.ptr_types[f"pc_{arr}"] = "long"
         #: passes whose two parts the Runner also has apart (``pass_<i>_pairs``,
         #: ``pass_<i>_rest``): where a refresh completes between them
-        self.split_passes = {b for b, split in plan.overlaps.values() if split}
+        self.split_passes = {b for b, split in plan.overlaps.values() if split} \
+            if split_passes else set()
 
     def fields(self) -> dict[str, str]:
         """Every Runner field a neighbour function may read -> its parameter
@@ -1112,6 +1114,9 @@ class CythonWriter:
         return "\n".join(parts) + "\n"
 
 
-def write_cython(plan: ModulePlan, openmp: bool = False) -> str:
-    """The Cython source of ``plan`` (``openmp``: destination loops use prange)."""
-    return CythonWriter(plan, openmp).source()
+def write_cython(plan: ModulePlan, openmp: bool = False, split_passes: bool = False) -> str:
+    """The Cython source of ``plan`` (``openmp``: destination loops use
+    prange; ``split_passes``: also the two parts of each pass that a refresh
+    of :attr:`ModulePlan.overlaps` completes inside, for a run that
+    overlaps its refreshes)."""
+    return CythonWriter(plan, openmp, split_passes).source()

@@ -160,12 +160,26 @@ def agree_on_start_errors(comm: Communicator | None = None,
     traceback, serially too). Serially any other error propagates unchanged.
     """
     comm = get_communicator() if comm is None else comm
-    prog = prog or (sys.argv[0].rsplit("/", 1)[-1] if sys.argv and sys.argv[0] else "psph")
     error: Exception | None = None
     try:
         yield
     except Exception as exc:  # noqa: BLE001 - agreed on below
         error = exc
+    settle_start_outcome(comm, error, usage_errors, prog)
+
+
+def settle_start_outcome(comm: Communicator, error: Exception | None,
+                         usage_errors: tuple[type[BaseException], ...] = (),
+                         prog: str | None = None) -> None:
+    """This rank's outcome of a start-up block (``error``, None for none),
+    compared with every other rank's (one ``allgather``, under MPI): when
+    any failed, rank 0 says it once (:func:`start_failure_message`) and
+    every rank leaves with :class:`CollectiveExit`; see
+    :func:`agree_on_start_errors`, which calls it at its block's end. Every
+    rank must call it at the same point, those that failed and those that
+    did not (the failing rank in its ``except``, the others where their
+    block went on to its next collective)."""
+    prog = prog or (sys.argv[0].rsplit("/", 1)[-1] if sys.argv and sys.argv[0] else "psph")
     usage = error is not None and isinstance(error, usage_errors)
     if not comm.is_parallel:
         if error is None:

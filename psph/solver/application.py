@@ -458,15 +458,34 @@ def _interrupt_between_steps(solver: Solver) -> Iterator[None]:
             raise interruption(caught[0])
 
 
+    unraisable = sys.unraisablehook
+
+    def quiet_dropped_interrupt(info: Any) -> None:
+        # The interruption Python drops in a weakref callback or __del__ (h5py's
+        # WeakValueDictionary) was noted by the handler and stops the run
+        # (before its next step, or as the loop ends): its "Exception
+        # ignored ... KeyboardInterrupt" traceback, on some ranks, said nothing
+        # more. Any other unraisable error is printed as before.
+        if caught and isinstance(info.exc_value, KeyboardInterrupt):
+            return
+        unraisable(info)
+
     previous = {signum: signal.signal(signum, handler) for signum in handled}
     if signal.SIGTERM in handled:
         _RUNS_SIGNALS["handler"] = handler
     solver.pre_step_callbacks.insert(0, raise_if_caught)
+    sys.unraisablehook = quiet_dropped_interrupt
     try:
         with _backstop_after_sigterm() if signal.SIGTERM in handled else \
                 contextlib.nullcontext():
             yield
+        if caught:
+            # dropped after the last step's check (in the final output's
+            # h5py callbacks, say): it still stops the run, as it was meant to
+            raise interruption(caught[0])
     finally:
+        if sys.unraisablehook is quiet_dropped_interrupt:
+            sys.unraisablehook = unraisable
         _RUNS_SIGNALS.pop("handler", None)
         for signum, was in previous.items():
             signal.signal(signum, was)
@@ -1312,16 +1331,15 @@ class Application:
             ae = AccelerationEval(self.particles, self.equations, solver.kernel,
                                   dim=solver.dim, steppers=integrator.steppers,
                                   stages=integrator.stage_names(), openmp=o.openmp,
-                                  build=False, symmetric=o.symmetric_pairs)
+                                  build=False, symmetric=o.symmetric_pairs,
+                                  overlap_refreshes=o.overlap_halo)
             if rank == 0:
                 print(ae.print_source())
             from ..parallel.guard import CollectiveExit
             raise CollectiveExit(0)
         solver.parameters = self._parameters()
         solver.setup(self.particles, self.equations, domain=domain, openmp=o.openmp,
-                     symmetric=o.symmetric_pairs)
-        if o.overlap_halo:
-            solver._ae.overlap_refreshes = True
+                     symmetric=o.symmetric_pairs, overlap_halo=o.overlap_halo)
         if restart_data is not None:
             solver.load_restart_state(restart_data["solver_data"])
             before = restart_data["solver_data"].get("wall_time")

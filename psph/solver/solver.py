@@ -44,6 +44,7 @@ from ..base.protocols import HaloRefresher, Kernel, NeighbourSearch
 from ..base.read_only import run_callbacks, union_of_writes
 from ..base.reduce_array import reducing_with
 from ..parallel.communicator import Communicator, SerialCommunicator
+from ..parallel.guard import settle_start_outcome
 from ..parallel.load_balance import LoadBalancer
 from . import io
 from .memory import release_free_memory
@@ -534,13 +535,16 @@ class Solver:
               nnps: NeighbourSearch | None = None, kernel: Kernel | None = None,
               fixed_h: bool = True,
               domain: Any = None, openmp: bool = False, add_properties: bool = False,
-              symmetric: bool = True) -> None:
+              symmetric: bool = True, overlap_halo: bool = False) -> None:
         """Compile the equations and stages and prepare the neighbour search.
 
         ``domain`` is a periodic :class:`psph.base.nnps.DomainManager` (serial
         runs; under MPI the parallel manager handles periodicity).
         ``symmetric``: evaluate pairs of one array once where the equations
         have ``loop_pair`` (see :class:`psph.sph.acceleration_eval.AccelerationEval`).
+        ``overlap_halo``: complete the halo refreshes the plan can overlap
+        where it says (``AccelerationEval``'s ``overlap_refreshes``; the
+        application's ``--overlap-halo``).
         """
         start = time.perf_counter()
         if kernel is not None:
@@ -562,12 +566,40 @@ class Solver:
             halo, updater = pm, pm.update
         elif getattr(nnps, "domain", None) is not None:
             halo, updater = nnps.domain, nnps.update_domain
-        ae = self._integ.setup(self.particles, equations, self.kernel, self.dim, nnps,
-                               halo=halo, domain_updater=updater, openmp=openmp,
-                               add_properties=add_properties,
-                               compile_hook=self._compile_hook, symmetric=symmetric)
-        domain = getattr(nnps, "domain", None)
-        self._refuse_neighbour_writes(ae, pm, domain, openmp)
+        # Under MPI every rank plans and translates the equations alike, so
+        # an error there (a missing property, an equation psph cannot
+        # translate) is every rank's: the ranks agree on it before the
+        # compile (the compile hook's first collective), and on what fails
+        # after it up to the next collective, and it is said once
+        # (psph.parallel.guard.settle_start_outcome).
+        def compile_hook(compile_fn: Callable[[], Any]) -> Any:
+            if self.comm.is_parallel:
+                settle_start_outcome(self.comm, None)  # (the planning's, on every rank)
+            try:
+                return self._compile_hook(compile_fn)
+            except Exception as exc:
+                # (one rank's, while the others wait in the compile's
+                # barrier: it ends the job through the abort hook, as before)
+                exc.psph_in_compile = True  # type: ignore[attr-defined]
+                raise
+
+        try:
+            ae = self._integ.setup(self.particles, equations, self.kernel, self.dim, nnps,
+                                   halo=halo, domain_updater=updater, openmp=openmp,
+                                   add_properties=add_properties,
+                                   compile_hook=compile_hook, symmetric=symmetric,
+                                   overlap_refreshes=overlap_halo)
+            domain = getattr(nnps, "domain", None)
+            self._refuse_neighbour_writes(ae, pm, domain, openmp)
+        except Exception as exc:
+            if not self.comm.is_parallel or getattr(exc, "psph_in_compile", False):
+                raise
+            # (one allgather, which meets the others' where they are: in the
+            # compile hook's, or in the one below; it raises CollectiveExit)
+            settle_start_outcome(self.comm, exc)
+            raise
+        if self.comm.is_parallel:
+            settle_start_outcome(self.comm, None)
         if pm is None and hasattr(domain, "set_ghost_props"):
             # Kept periodic ghosts are refreshed with what the passes read.
             domain.set_ghost_props(ae.plan.copy_properties)

@@ -111,7 +111,10 @@ class AccelerationEval:
     #: the default, completes every refresh where it is posted. The results
     #: are the same bit for bit; on 2 ranks of a 2-core machine the overlap
     #: measured no faster (docs/performance.md, "Two ranks: the walls'
-    #: refresh overlapped")
+    #: refresh overlapped"). Given to the constructor, it also compiles the
+    #: passes that a refresh completes inside in their two parts
+    #: (``pass_<i>_pairs``, ``pass_<i>_rest``); turned on later, without
+    #: them, such a refresh completes before the pass instead.
     overlap_refreshes: bool = False
 
     def __init__(self, particles: Sequence[ParticleArray],
@@ -120,7 +123,7 @@ class AccelerationEval:
                  steppers: Mapping[str, Any] | None = None, stages: Sequence[str] = (),
                  openmp: bool = False, add_properties: bool = False,
                  compile_hook: Any = None, build: bool = True,
-                 symmetric: bool = True) -> None:
+                 symmetric: bool = True, overlap_refreshes: bool = False) -> None:
         self.particles = list(particles)
         self.arrays = {pa.name: pa for pa in self.particles}
         self.groups = flatten_groups(list(equations)) if equations else []
@@ -138,7 +141,12 @@ class AccelerationEval:
                                            steppers=steppers, stages=stages,
                                            add_properties=add_properties,
                                            symmetric=symmetric)
-        self.source = write_cython(self.plan, openmp=openmp)
+        self.overlap_refreshes = overlap_refreshes
+        #: whether the module has the split passes (``pass_<i>_pairs``,
+        #: ``pass_<i>_rest``): only for a run that overlaps its refreshes
+        #: (they cost compile time and source, 6 % with Adami walls)
+        self.split_passes = overlap_refreshes
+        self.source = write_cython(self.plan, openmp=openmp, split_passes=overlap_refreshes)
         self.module: Any = None
         self.runner: Any = None
         self.build_info: BuildInfo | None = None
@@ -427,7 +435,7 @@ class AccelerationEval:
                 parts: Any = None
                 if p.index in waits:
                     parts = True
-                    if waits[p.index]:
+                    if waits[p.index] and self.split_passes:
                         label = self._describe(p)
                         parts = tuple(_named_call(getattr(runner, f"{p.name}_{part}"),
                                                   f"{label} {part}")

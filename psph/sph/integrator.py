@@ -110,14 +110,15 @@ class Integrator:
               dim: int, nnps: NeighbourSearch | None, halo: HaloRefresher | None = None,
               domain_updater: Callable[[], None] | None = None, openmp: bool = False,
               add_properties: bool = False, compile_hook: Any = None,
-              symmetric: bool = True) -> AccelerationEval:
+              symmetric: bool = True, overlap_refreshes: bool = False) -> AccelerationEval:
         """Compile the equations and stages; called by the solver (``symmetric``
-        as for :class:`~psph.sph.acceleration_eval.AccelerationEval`)."""
+        and ``overlap_refreshes`` as for
+        :class:`~psph.sph.acceleration_eval.AccelerationEval`)."""
         self.particles = list(particles)
         ae = AccelerationEval(particles, equations, kernel, dim=dim, steppers=self.steppers,
                               stages=self.stage_names(), openmp=openmp,
                               add_properties=add_properties, compile_hook=compile_hook,
-                              symmetric=symmetric)
+                              symmetric=symmetric, overlap_refreshes=overlap_refreshes)
         if nnps is not None:
             ae.set_nnps(nnps)
         if halo is not None:
