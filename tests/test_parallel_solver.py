@@ -830,18 +830,21 @@ class AddsToNeighbours(Equation):
 
 
 @pytest.mark.mpi(min_size=2)
-def test_a_loop_that_writes_its_neighbours_is_an_error_on_several_ranks(tmp_path_factory):
+def test_a_loop_that_writes_its_neighbours_is_an_error_on_several_ranks(tmp_path_factory,
+                                                                       capsys):
     """On several ranks a loop's write to a neighbour lands on another
     rank's particle's copy and is lost: the run would differ from a serial
     one, so it stops at set-up, on every rank, naming the equation, the file
-    and the line (serially it is a warning)."""
+    and the line (serially it is a warning); said once, by rank 0 (the
+    ranks agree on the solver's set-up errors), every rank leaving with
+    status 1."""
     import contextlib
 
     sys.path.insert(0, os.path.join(ROOT, "tests"))
     from periodic_app import PeriodicShear
 
     from psph.codegen.plan import NeighbourWriteWarning
-    from psph.codegen.translator import CodeGenerationError
+    from psph.parallel.guard import CollectiveExit
 
     class Scattering(PeriodicShear):
         def create_equations(self):
@@ -853,9 +856,15 @@ def test_a_loop_that_writes_its_neighbours_is_an_error_on_several_ranks(tmp_path
     line = AddsToNeighbours.loop.__code__.co_firstlineno + 1
     with pytest.warns(NeighbourWriteWarning) if comm.rank == 0 else \
             contextlib.nullcontext():
-        with pytest.raises(CodeGenerationError) as err:
+        with pytest.raises(CollectiveExit) as err:
             Scattering(fname="scatter").run(["--nx", "12", "--max-steps", "2", "-q",
                                              "--disable-output", "-d", out])
-    assert str(err.value).startswith(
-        f"on {comm.size} MPI ranks: AddsToNeighbours.loop ({__file__}, line {line}): "
-        "writes s_arho[s_idx], a property of the neighbour"), str(err.value)
+    assert err.value.code == 1
+    said = capsys.readouterr().err
+    if comm.rank == 0:
+        assert (f"psph: the run could not start on all {comm.size} ranks: "
+                f"CodeGenerationError: on {comm.size} MPI ranks: AddsToNeighbours.loop "
+                f"({__file__}, line {line}): writes s_arho[s_idx], a property of the "
+                "neighbour") in said, said
+    else:
+        assert "CodeGenerationError" not in said, said
