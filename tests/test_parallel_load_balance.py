@@ -133,7 +133,8 @@ def test_small_busy_imbalance_is_corrected_when_worth_it():
     problems = []
     for rebalance_seconds, alternate, want in ((0.01, False, True), (100.0, False, False),
                                                (0.01, True, False)):
-        lb = LoadBalancer(comm, threshold=0.1, interval=1, persistence=2, queue_clock=False)
+        lb = LoadBalancer(comm, threshold=0.1, interval=1, persistence=2, queue_clock=False,
+                          core_probe=False)
         calls: list = []
 
         def rebalance(weights, calls=calls):
@@ -198,16 +199,21 @@ def test_balance_interval_option_reaches_the_balancer():
 
 
 def _fed_balancer(comm, busy_of_step, steps, rebalance_seconds=1e-3, queue_of_step=None,
-                  **settings):
+                  core_of_step=None, **settings):
     """A balancer with a balanced model, fed ``busy_of_step(step, rank)``
     busy seconds (pass seconds equal on every rank) for ``steps`` steps,
     each of which waited ``queue_of_step(step, rank)`` seconds for a core
     (none when not given) and took the largest busy seconds of all ranks in
-    wall time; returns it and the steps at which it rebalanced."""
+    wall time; returns it and the steps at which it rebalanced. The core's
+    speed probe reads ``core_of_step(step, rank)`` times a fixed time; by
+    default the busy seconds' (a rank busy longer is on a slower core: the
+    imbalance is no error of the cut's)."""
     waited, wall = [0.0], [0.0]
     left = settings.pop("steps_left", None)
+    core = core_of_step if core_of_step is not None else busy_of_step
     lb = LoadBalancer(comm, threshold=0.1, interval=50, persistence=2,
-                      queue_clock=lambda: waited[0], wall_clock=lambda: wall[0], **settings)
+                      queue_clock=lambda: waited[0], wall_clock=lambda: wall[0],
+                      core_probe=lambda: 1e-4 * core(step[0], comm.rank), **settings)
     if left is not None:
         lb.steps_left = lambda: left
     at: list[int] = []
@@ -255,7 +261,8 @@ def test_measured_imbalance_is_corrected_from_the_first_steps():
         slow = 0 if step <= 21 else 1
         return 1.1 if rank == slow else 1.0
 
-    _, at = _fed_balancer(comm, overshoot, 200)
+    # (the cut's doing, on cores at speed)
+    _, at = _fed_balancer(comm, overshoot, 200, core_of_step=lambda step, rank: 1.0)
     if at != [21, 41]:
         problems.append(f"an overshoot: rebalanced at {at}, expected [21, 41]")
 
@@ -420,7 +427,9 @@ def test_time_sharing_a_core_is_no_work():
     def shared(step, rank):
         return 0.2 if rank == 0 else 0.0
 
-    lb, at = _fed_balancer(comm, slow, 150, queue_of_step=shared)
+    # (time-sharing does not slow the core: its probe reads at speed)
+    lb, at = _fed_balancer(comm, slow, 150, queue_of_step=shared,
+                           core_of_step=lambda step, rank: 1.0)
     if at:
         problems.append(f"time-sharing rank 0's core: rebalanced at {at}")
     if comm.rank == 0 and not lb.last_queue_seconds > 1.0:
@@ -635,3 +644,185 @@ def test_a_solver_hands_the_balancer_its_phases():
     if app.comm.phase_marks is not None:
         problems.append("the phases are still recorded after the run")
     assert_all_ranks(comm, problems, "solver phases")
+
+
+def test_a_slowed_core_is_divided_out_of_the_cut_error():
+    from psph.parallel.load_balance import core_speeds, cut_error
+
+    # rank 0 busy 20 % longer: its core 20 % slower explains all of it
+    value, _ = cut_error(np.array([1.2, 1.0]), np.array([1.2e-5, 1.0e-5]), 0.03)
+    assert value == pytest.approx(0.0, abs=1e-12)
+    # its core at speed: the subdomain costs more than the model said
+    value, busiest = cut_error(np.array([1.2, 1.0]), np.array([1.0e-5, 1.0e-5]), 0.03)
+    assert value == pytest.approx(1.2 / 1.1 - 1.0) and busiest == 0
+    # a probe within the tolerance is its own noise, not a slower core
+    np.testing.assert_array_equal(core_speeds(np.array([1.02, 1.0, 1.01]), 0.03), 1.0)
+    np.testing.assert_allclose(core_speeds(np.array([1.5, 1.0, 1.0]), 0.03), [1.5, 1, 1])
+    # a cut made with rank 0's core 1.5x slower gave it less work: only a
+    # change since then counts
+    np.testing.assert_allclose(core_speeds(np.array([1.5, 1.0]), 0.03, np.array([1.5, 1.0])),
+                               1.0)
+    np.testing.assert_allclose(core_speeds(np.array([1.0, 1.0]), 0.03, np.array([1.5, 1.0])),
+                               [1.0, 1.5])
+    # a missing probe (0) slows nothing
+    np.testing.assert_array_equal(core_speeds(np.array([0.0, 1.0]), 0.03), 1.0)
+    # with phases: rank 1 slower in the pairs' phase on a core at speed
+    phases = np.array([[0.3, 1.0], [0.28, 1.1]])
+    value, busiest = cut_error(phases.sum(axis=1), np.ones(2), 0.03, phases)
+    from psph.parallel.decomposition import phase_imbalance
+    assert value == pytest.approx(phase_imbalance(phases)) and busiest == 1
+    # the same on a core 10 % slower than rank 0's: none left (phases divided too)
+    value, _ = cut_error(np.array([1.0, 1.1]), np.array([1.0, 1.1]), 0.03,
+                         np.array([[0.3, 0.7], [0.33, 0.77]]))
+    assert value == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_core_probe_times_a_fixed_computation():
+    from psph.parallel.load_balance import core_probe_seconds
+    seconds = [core_probe_seconds(repeats=3) for _ in range(3)]
+    assert all(0 < s < 0.05 for s in seconds)
+    with pytest.raises(ValueError, match="core_tolerance must be >= 0"):
+        LoadBalancer(SerialCommunicator(), core_tolerance=-0.1)
+
+
+@pytest.mark.mpi(min_size=2)
+def test_the_cut_error_is_corrected_without_waiting_and_a_slowed_core_is_not():
+    """Rank 0 busy 6 % longer than the others from the start, a rebalance
+    costing 2.5 s (a quarter of a step's 10 s of window). When its core
+    probe reads at speed, the imbalance is the cut's (its subdomain costs
+    more than the model said: it lasts until the cut moves) and it is
+    corrected at step 21, two early checks in, as soon as it repays the
+    rebalance over the payback intervals. When the probe reads rank 0's
+    core 6 % slower, it is a slowed core: the ski-rental rule waits until
+    the excess lost has reached the rebalance's cost (step 90 or later),
+    and a spell of the core's over steps 31-60 is waited out. With the
+    probe of the cut's case but the cut's error under 1 % nothing moves."""
+    comm = get_communicator()
+    problems = []
+    cost = 2.5
+
+    def heavy(step, rank):
+        return 1.06 if rank == 0 else 1.0
+
+    def at_speed(step, rank):
+        return 1.0
+
+    lb, at = _fed_balancer(comm, heavy, 200, rebalance_seconds=cost, core_of_step=at_speed)
+    if at[:1] != [21] or lb.n_cut_rebalances < 1:
+        problems.append(f"the cut's error: rebalanced at {at} "
+                        f"({lb.n_cut_rebalances} for the cut), expected first at 21")
+    if lb.last_probes is None or not np.all(lb.last_probes == 1e-4):
+        problems.append(f"probes {lb.last_probes}")
+    lb, at = _fed_balancer(comm, heavy, 200, rebalance_seconds=cost)
+    excess = 0.06 * (comm.size - 1) / comm.size
+    if not at or at[0] < 1 + cost / excess or lb.n_cut_rebalances:
+        problems.append(f"a slowed core: rebalanced at {at} ({lb.n_cut_rebalances} for "
+                        f"the cut), expected the ski-rental wait (lost {excess} s a step)")
+
+    def spell(step, rank):
+        return 1.1 if rank == 0 and 31 <= step <= 60 else 1.0
+
+    _, at = _fed_balancer(comm, spell, 200, rebalance_seconds=cost)
+    if at:
+        problems.append(f"a core slowed over steps 31-60: rebalanced at {at}")
+
+    def slight(step, rank):
+        return 1.015 if rank == 0 else 1.0
+
+    _, at = _fed_balancer(comm, slight, 200, rebalance_seconds=1e-6, core_of_step=at_speed)
+    if at:
+        problems.append(f"a cut error under 1 %: rebalanced at {at}")
+    assert_all_ranks(comm, problems, "the cut's error")
+
+
+def _region_run(comm, steps, cost_of, core_of_step, interval=50, pause=0.2):
+    """A real ParallelManager over a 120 x 10 lattice of fluid in [0, 2] x
+    [0, 1], balanced by a model that counts particles, fed busy seconds of
+    ``cost_of(x)`` per local particle (1e-4 s each) times
+    ``core_of_step(step, rank)`` (the core's slowness; its probe reads the
+    same), each rebalance lasting ``pause`` seconds more than it takes:
+    returns the balancer, the steps it rebalanced at, the measured
+    imbalances of its checks and the manager."""
+    from psph.base.utils import get_particle_array
+    from psph.parallel.manager import ParallelManager
+
+    nx, ny = 120, 10
+    gx, gy = np.meshgrid((np.arange(nx) + 0.5) * 2.0 / nx, (np.arange(ny) + 0.5) / ny,
+                         indexing="ij")
+    gid = np.arange(nx * ny)
+    mine = gid % comm.size == comm.rank
+    fluid = get_particle_array(name="fluid", x=gx.ravel()[mine], y=gy.ravel()[mine],
+                               h=0.05, m=1.0, gid=gid[mine])
+    pm = ParallelManager([fluid], dim=2, comm=comm)
+    pm.distribute()
+    lb = pm.balancer
+    lb.configure(interval=interval)
+    lb._queue_clock_setting, lb.queue_clock = False, None  # (synthetic seconds: no core shared)
+    step = [0]
+    lb.core_probe = lambda: 1e-4 * core_of_step(step[0], comm.rank)
+    at: list[int] = []
+
+    def rebalance(weights):
+        at.append(step[0])
+        time.sleep(pause)  # (what a rebalance of a large run would cost)
+        pm.rebalance(weights)
+
+    lb.use_cost_model(lambda: {"fluid": np.ones(fluid.num_real_particles)}, rebalance)
+    seen = []
+    for step[0] in range(1, steps + 1):
+        x = fluid.x[:fluid.num_real_particles]
+        busy = 1e-4 * float(np.sum(cost_of(x))) * core_of_step(step[0], comm.rank)
+        checked = lb._checked_at
+        lb.after_step({"fluid": busy}, busy=busy)
+        if step[0] == 1 and not at:  # (what a rebalance costs, known from the start)
+            lb.rebalance_seconds = pause
+        if lb._checked_at != checked and step[0] > 1:
+            seen.append((step[0], lb.last_imbalance))
+    return lb, at, seen, pm
+
+
+@pytest.mark.mpi(min_size=2)
+def test_a_region_that_costs_more_is_balanced_by_feedback_and_stays_so():
+    """Particles beyond x = 1.4 cost 1.5 times what the model (a count)
+    says, on cores at speed: the cut's error follows the region, not a
+    rank. The balancer corrects it by each rank's measured over predicted
+    seconds within two early checks (a rebalance costs 0.2 s against the
+    8 ms a step lost: the ski-rental rule alone would wait until step 41),
+    the next cut from its feedback brings
+    the imbalance under 2.5 % (a lattice column of the region is 2.5 % of
+    a rank's load on 3 ranks), and then it stays put: no rebalance in
+    the last 200 of 300 steps (no oscillation), every particle on one rank
+    once. A rank's core slowed by a fifth over steps 31-60 (its probe
+    slowed as much), uniform costs, is waited out: no particle moves."""
+    comm = get_communicator()
+    problems = []
+
+    def region(x):
+        return np.where(x > 1.4, 1.5, 1.0)
+
+    def at_speed(step, rank):
+        return 1.0
+
+    lb, at, seen, pm = _region_run(comm, 300, region, at_speed)
+    if not at or at[0] > 21:
+        problems.append(f"the region's cost: rebalanced at {at}, expected first by step 21")
+    if any(s > 100 for s in at) or len(at) > 3:
+        problems.append(f"rebalanced at {at}: not settled")
+    late = [v for s, v in seen if s > 100]
+    if not late or max(late) > 0.025:
+        problems.append(f"imbalance after step 100: {late}")
+    gathered = gather_particles(pm)
+    if comm.rank == 0 and not np.array_equal(np.sort(gathered["fluid"].gid),
+                                             np.arange(120 * 10)):
+        problems.append("particles lost or doubled")
+
+    def spell(step, rank):
+        return 1.2 if rank == 0 and 31 <= step <= 60 else 1.0
+
+    lb, at, seen, _ = _region_run(comm, 200, lambda x: np.ones_like(x), spell)
+    # (the spell costs 6 ms a step: the probe keeps it from being taken as
+    # the cut's error, and the ski-rental rule waits it out)
+    if at:
+        problems.append(f"a slowed core's spell: rebalanced at {at} "
+                        f"({lb.n_cut_rebalances} for the cut)")
+    assert_all_ranks(comm, problems, "a costly region")

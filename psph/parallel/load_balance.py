@@ -83,6 +83,23 @@ The policy, in the order it applies:
    cut that minimises the sum of the phases' maxima. The steps of the most
    common number of phases count (a step with a halo rebuild has more).
 
+6. A steady imbalance that the *cut* causes (the cost model's error on a
+   rank's subdomain, which lasts until the cut moves) is told apart from a
+   slowed core (the host's, which passes on its own) by a probe of each
+   rank's core speed: a fixed computation, the same on every rank
+   (:func:`core_probe_seconds`), timed at each measured check in the
+   check's own allreduce. Each rank's busy seconds divided by its core's
+   relative speed (a core within :attr:`LoadBalancer.core_tolerance` of the
+   median counts as at speed) leave the imbalance of the subdomains
+   themselves (:func:`cut_error`). When that is beyond twice its noise at
+   :attr:`LoadBalancer.persistence` checks in a row with the same rank the
+   busiest, the cut's error does not pass on its own, so no ski-rental
+   wait applies: the rebalance is due once the excess per step over the
+   payback intervals (or the steps left) repays what a rebalance costs.
+   Its weights are the model's corrected by each rank's measured over
+   predicted seconds (the feedback on the model's error that the next cut
+   uses). An imbalance the probe puts on a slowed core keeps rule 2.
+
 In *deterministic* mode the measured seconds are ignored: every check and
 every weight comes from the cost model, so repeated runs on the same rank
 count decompose identically and give bitwise equal results; a rank slowed
@@ -245,6 +262,84 @@ def scale_phases(weights: Weights, seconds: np.ndarray, comm: Communicator
     return {name: w * scale for name, w in weights.items()}
 
 
+#: the fixed operands of the core-speed probe (the same on every rank)
+_PROBE_VALUES = np.linspace(1.0, 2.0, 4096)
+
+
+def core_probe_seconds(repeats: int = 5) -> float:
+    """The seconds of a fixed computation on this rank's core: the least of
+    ``repeats`` timings of a few vector operations on 4,096 doubles that
+    stay in the first-level cache (about 10 us each on the 2-core VM), so
+    that an interruption lengthens one timing, not the least, and the
+    result is the core's speed, whatever the rank's particles. The same
+    work on every rank: ranks whose probes differ run on cores of
+    different speed (the host's other tenants)."""
+    a = _PROBE_VALUES
+    b = np.empty_like(a)
+    best = math.inf
+    clock = time.perf_counter
+    for _ in range(max(int(repeats), 1)):
+        t0 = clock()
+        np.multiply(a, a, out=b)
+        np.add(b, a, out=b)
+        np.sqrt(b, out=b)
+        np.multiply(b, a, out=b)
+        np.add(b, a, out=b)
+        np.sqrt(b, out=b)
+        best = min(best, clock() - t0)
+    return best
+
+
+def core_speeds(probes: np.ndarray, tolerance: float,
+                reference: np.ndarray | None = None) -> np.ndarray:
+    """Each rank's core slowness relative to the fastest rank's, from the
+    probes' seconds, or with ``reference`` (the probes of the check that
+    made the cut) the change of it since then (a cut made for a slower
+    core gave that core less work). 1 for a core within ``tolerance`` of
+    the fastest, or when a probe is missing: the probe's own noise is no
+    slowdown."""
+    probes = np.asarray(probes, dtype=float)
+    if probes.size == 0 or not np.all(probes > 0):
+        return np.ones(probes.size)
+    if reference is not None:
+        reference = np.asarray(reference, dtype=float)
+        if reference.shape != probes.shape or not np.all(reference > 0):
+            return np.ones(probes.size)
+        probes = probes / (reference / float(reference.min()))
+    ratio = probes / float(probes.min())
+    return np.where(np.abs(ratio - 1.0) > tolerance, ratio, 1.0)
+
+
+def cut_error(loads: np.ndarray, probes: np.ndarray, tolerance: float,
+              phase_loads: np.ndarray | None = None,
+              reference: np.ndarray | None = None) -> tuple[float, int]:
+    """The imbalance of the subdomains themselves: each rank's load divided
+    by its core's slowness (:func:`core_speeds`), then ``max / mean - 1``,
+    or with ``phase_loads`` (ranks x phases) the phases' imbalance
+    (:func:`~psph.parallel.decomposition.phase_imbalance`, at least the
+    totals'), and the busiest rank by it (the highest of equals; with
+    phases the slowest of the phase that loses most). A core slowed by
+    the host then leaves no cut error; a subdomain that costs more than
+    the model said does, on a core at speed or not. ``reference``: the
+    probes the cut was made with (:func:`core_speeds`)."""
+    loads = np.asarray(loads, dtype=float)
+    slow = core_speeds(probes, tolerance, reference)
+    own = loads / slow
+    mean = float(own.mean()) if own.size else 0.0
+    if mean <= 0:
+        return 0.0, max(own.size - 1, 0)
+    peak = float(own.max())
+    value = peak / mean - 1.0
+    busiest = int(np.flatnonzero(own >= peak * (1.0 - 1e-12))[-1])
+    if phase_loads is not None and np.asarray(phase_loads).sum() > 0:
+        phased = np.asarray(phase_loads, dtype=float) / slow[:, None]
+        value = max(value, phase_imbalance(phased))
+        excess = phased.max(axis=0) - phased.mean(axis=0)
+        worst = phased[:, int(np.argmax(excess))]
+        busiest = int(np.flatnonzero(worst >= worst.max() * (1.0 - 1e-12))[-1])
+    return value, busiest
+
+
 class LoadBalancer:
     """Decides when and by what weights particles are rebalanced.
 
@@ -288,6 +383,14 @@ class LoadBalancer:
         none, or a callable returning seconds.
     wall_clock
         The clock of a window's wall seconds (for that share).
+    core_probe
+        The probe of this rank's core speed timed at each measured check
+        (see the module docstring, rule 6): True for
+        :func:`core_probe_seconds`, False for none (then no imbalance is
+        taken as the cut's error), or a callable returning seconds.
+    core_tolerance
+        A core whose probe is within this fraction of the median rank's
+        counts as at speed.
 
     Attributes
     ----------
@@ -303,7 +406,9 @@ class LoadBalancer:
                  payback_checks: int = 4, early_interval: int = 10,
                  early_checks: int = 3,
                  queue_clock: Callable[[], float] | bool = True,
-                 wall_clock: Callable[[], float] = time.perf_counter) -> None:
+                 wall_clock: Callable[[], float] = time.perf_counter,
+                 core_probe: Callable[[], float] | bool = True,
+                 core_tolerance: float = 0.03) -> None:
         if not threshold >= 0:
             raise ValueError(f"load balance: threshold must be >= 0, got {threshold!r}")
         self.comm = comm
@@ -312,6 +417,8 @@ class LoadBalancer:
         #: the mean load of the last check, and this rank's
         self.last_mean = self.last_load = 0.0
         self.floor = 0.0
+        #: the imbalance the last rebalance's cut was predicted to leave
+        self.predicted_imbalance = 0.0
         self.n_rebalances = 0
         #: seconds the last rebalance took on the slowest rank, its cost model
         #: and calibration included (0: none yet)
@@ -342,6 +449,26 @@ class LoadBalancer:
             queue_clock if callable(queue_clock) else None
         self.wall_clock = wall_clock
         self._queue_at = self._wall_at = 0.0
+        #: the probe of this rank's core speed (None: none)
+        self.core_probe: Callable[[], float] | None = \
+            (core_probe_seconds if core_probe is True else
+             core_probe if callable(core_probe) else None)
+        if not core_tolerance >= 0:
+            raise ValueError(f"load balance: core_tolerance must be >= 0, got "
+                             f"{core_tolerance!r}")
+        self.core_tolerance = float(core_tolerance)
+        #: the last measured check's probes (seconds, one per rank; None
+        #: without), its cut error (the subdomains' imbalance, the cores'
+        #: speeds divided out) and the checks in a row that found one
+        self.last_probes: np.ndarray | None = None
+        self.last_cut_error = 0.0
+        self._cut_checks = 0
+        self._cut_busiest = -1
+        #: the probes of the check that made the last cut (None: a cut by
+        #: the model alone, which took every core for equal)
+        self._cut_probes: np.ndarray | None = None
+        #: the rebalances made for the cut's error (rule 6), of all made
+        self.n_cut_rebalances = 0
         #: the relative noise of the last measured check's imbalance, the
         #: busy seconds this rank waited for a core in its window, the
         #: seconds a rebalance was reckoned to save over the payback intervals
@@ -415,6 +542,7 @@ class LoadBalancer:
         self.n_rebalances += 1
         self.last_imbalance = after
         self.floor = after
+        self.predicted_imbalance = max(float(after), 0.0)
         if self.comm.rank == 0:
             logger.info("rebalanced: load imbalance %.4f -> %.4f (threshold %.4f)",
                         before, after, self.threshold)
@@ -430,7 +558,8 @@ class LoadBalancer:
         self._cost_model = cost_model
         self._rebalance = rebalance
         self._steps = 0
-        self._imbalanced_checks = 0
+        self._imbalanced_checks = self._cut_checks = 0
+        self._cut_probes = None
         self.excess_paid = 0.0
         self._checked_at = self._early_left = 0
         self._seconds = {}
@@ -563,12 +692,17 @@ class LoadBalancer:
         if self.check(load, threshold):
             self._do_rebalance(weights, start)
 
-    def _do_rebalance(self, weights: Weights, start: float) -> None:
+    def _do_rebalance(self, weights: Weights, start: float,
+                      measured_probes: np.ndarray | None = None) -> None:
         """Rebalance by ``weights``; ``start``: the clock when their cost
-        model began (a rebalance's cost includes it)."""
+        model began (a rebalance's cost includes it); ``measured_probes``:
+        the core probes of the check whose measured seconds the weights
+        hold (None for the model's alone)."""
         assert self._rebalance is not None
         self._imbalanced_checks = 0
+        self._cut_checks = 0
         self.excess_paid = 0.0
+        self._cut_probes = measured_probes
         self._rebalance_calls += 1
         self._rebalance(weights)
         # (the slowest rank's: every rank then weighs the same cost)
@@ -576,7 +710,8 @@ class LoadBalancer:
                                                            "max"))
 
     def check_measured(self, load: float, spread: float, window: int,
-                       phase_loads: np.ndarray | None = None) -> bool:
+                       phase_loads: np.ndarray | None = None,
+                       probe: float | None = None) -> bool:
         """Weigh a measured imbalance against what a rebalance costs
         (collective: one allreduce); True when a rebalance is due.
 
@@ -604,18 +739,28 @@ class LoadBalancer:
         then the phases' (:func:`~psph.parallel.decomposition.phase_imbalance`,
         at least the totals'), and the busiest rank the slowest of the
         phase that loses the most (in the same allreduce).
+
+        ``probe`` (given on every rank or on none) is this rank's core-speed
+        probe in seconds: the loads divided by the cores' speeds then give
+        the cut's error (:func:`cut_error`, rule 6 of the module docstring),
+        due without the ski-rental wait.
         """
         size, rank = self.comm.size, self.comm.rank
         nk = 0 if phase_loads is None else len(phase_loads)
-        mine = np.zeros((2 + nk) * size)
+        npr = 0 if probe is None else 1
+        mine = np.zeros((2 + npr + nk) * size)
         mine[rank], mine[size + rank] = float(load), float(spread)
+        if npr:
+            mine[2 * size + rank] = float(probe)  # type: ignore[arg-type]
         if nk:
-            mine[2 * size + rank * nk:2 * size + (rank + 1) * nk] = phase_loads
+            at = (2 + npr) * size
+            mine[at + rank * nk:at + (rank + 1) * nk] = phase_loads
         both = np.asarray(self.comm.allreduce(mine, "sum"), dtype=float)
         loads, spreads = both[:size], both[size:2 * size]
+        self.last_probes = both[2 * size:3 * size].copy() if npr else None
         mean = float(loads.sum()) / size
         self.last_load, self.last_mean = float(load), mean
-        self.last_phase_loads = both[2 * size:].reshape(size, nk) if nk else None
+        self.last_phase_loads = both[(2 + npr) * size:].reshape(size, nk) if nk else None
         if mean <= 0:
             value = noise = 0.0
             busiest = size - 1
@@ -657,12 +802,56 @@ class LoadBalancer:
         if due and self.payback_checks > 0:
             cost = self.rebalance_seconds
             due = self.excess_paid >= cost and self.last_gain > cost
+        cut_due = False
+        if self.last_probes is not None and mean > 0:
+            cut_due = self._cut_error_due(loads, value, busiest, noise, mean, horizon,
+                                          window) and not due
         if rank == 0:
-            logger.debug("measured load imbalance %.4f, noise %.4f over %d steps: lost "
+            cut = "" if self.last_probes is None else \
+                f", the cut's error {self.last_cut_error:.4f}"
+            logger.debug("measured load imbalance %.4f, noise %.4f over %d steps%s: lost "
                          "%.3g s so far, a rebalance would save %.3g s against %.3g s%s",
-                         value, noise, window, self.excess_paid, self.last_gain,
-                         self.rebalance_seconds, ": due" if due else "")
-        return due
+                         value, noise, window, cut, self.excess_paid, self.last_gain,
+                         self.rebalance_seconds, ": due" if due else
+                         ": due (the cut's error)" if cut_due else "")
+        if cut_due:
+            self.n_cut_rebalances += 1
+        return due or cut_due
+
+    def _cut_error_due(self, loads: np.ndarray, measured: float, measured_busiest: int,
+                       noise: float, mean: float, horizon: int, window: int) -> bool:
+        """Rule 6 of the module docstring: whether the cut's error (the
+        loads with the cores' speeds divided out) is due for a rebalance,
+        with no ski-rental wait (it lasts until the cut moves). Only what
+        the measured loads show too, on the same rank, counts: a rebalance
+        moves the measured seconds (a slower core with even loads has a
+        lighter subdomain already)."""
+        assert self.last_probes is not None
+        value, busiest = cut_error(loads, self.last_probes, self.core_tolerance,
+                                   self.last_phase_loads, self._cut_probes)
+        self.last_cut_error = value
+        if busiest != measured_busiest:
+            value = 0.0
+        value = min(value, measured)
+        # (what the cut was predicted to leave, the phases lying apart, is
+        # no error of the model's: a new cut would leave it too)
+        removable = max(value - self.predicted_imbalance - 2.0 * noise, 0.0)
+        # (a few per cent: less is the cut's granularity, a lattice column)
+        found = removable > 0 and \
+            value - self.predicted_imbalance > 0.5 * min(self.threshold, self.fine_threshold)
+        if not found:
+            self._cut_checks = 0
+        elif busiest != self._cut_busiest or self._cut_checks == 0:
+            self._cut_checks = 1
+        else:
+            self._cut_checks += 1
+        self._cut_busiest = busiest
+        if self._cut_checks < self.persistence:
+            return False
+        if self.payback_checks == 0:
+            return value > self.threshold
+        gain = horizon * removable * mean / max(int(window), 1)
+        return gain > self.rebalance_seconds
 
     def _window_spread(self) -> float:
         """The noise of this rank's busy seconds over the window: the
@@ -701,7 +890,8 @@ class LoadBalancer:
             mine, spread, share = sum(self._seconds.values()), 0.0, 1.0
         plain = self._plain_phases()
         phase_loads = plain[0] * share if plain is not None else None
-        if not self.check_measured(mine, spread, window, phase_loads):
+        probe = float(self.core_probe()) if self.core_probe is not None else None
+        if not self.check_measured(mine, spread, window, phase_loads, probe):
             return
         start = time.perf_counter()
         if plain is not None and self._cost_model is not None:
@@ -719,4 +909,4 @@ class LoadBalancer:
             # gets fewer particles).
             speed = min(max(mine / predicted, 0.5), 2.0)
             weights = {n: w * speed for n, w in weights.items()}
-        self._do_rebalance(weights, start)
+        self._do_rebalance(weights, start, self.last_probes)
