@@ -133,8 +133,10 @@ def trace(example: str, argv: list[str], model_every: int = 50,
     balancer.check = recorded_check  # type: ignore[method-assign]
     check_measured = balancer.check_measured
 
-    def recorded_check_measured(load: float, spread: float, window: int) -> bool:
-        due = check_measured(load, spread, window)
+    def recorded_check_measured(load: float, spread: float, window: int,
+                                *args: Any) -> bool:
+        # (the phases' loads and the core probe, when given, pass through)
+        due = check_measured(load, spread, window, *args)
         checks.append((solver.iteration, float(load), balancer.last_imbalance, bool(due),
                        balancer.last_noise, balancer.last_queue_seconds))
         return due

@@ -102,6 +102,16 @@ class Decomposition:
             return 0.0
         return phase_imbalance(w)
 
+    @property
+    def total_imbalance(self) -> float:
+        """``max/mean - 1`` of each part's total weight (its phases summed):
+        the imbalance of the ranks' whole steps that the cut leaves."""
+        w = self.part_weights
+        if w is None:
+            return 0.0
+        w = np.asarray(w, dtype=float)
+        return phase_imbalance(w.sum(axis=1) if w.ndim == 2 else w)
+
     def owner_of(self, positions: Any) -> np.ndarray:
         """The owning rank of each point.
 

@@ -89,11 +89,15 @@ The policy, in the order it applies:
    rank's core speed: a fixed computation, the same on every rank
    (:func:`core_probe_seconds`), timed at each measured check in the
    check's own allreduce. Each rank's busy seconds divided by its core's
-   relative speed (a core within :attr:`LoadBalancer.core_tolerance` of the
-   median counts as at speed) leave the imbalance of the subdomains
-   themselves (:func:`cut_error`). When that is beyond twice its noise at
-   :attr:`LoadBalancer.persistence` checks in a row with the same rank the
-   busiest, the cut's error does not pass on its own, so no ski-rental
+   slowness against the fastest (a core within
+   :attr:`LoadBalancer.core_tolerance` of it counts as at speed; after a
+   cut made from measured seconds, the change since that cut's check)
+   leave the imbalance of the subdomains themselves (:func:`cut_error`,
+   of the whole steps: what the phases leave where they lie apart is rule
+   5's). Only what the measured seconds show too counts, less what the
+   cut was predicted to leave. When that is beyond twice its noise and
+   1 % at :attr:`LoadBalancer.persistence` checks in a row with the same
+   rank the busiest, the cut's error does not pass on its own, so no ski-rental
    wait applies: the rebalance is due once the excess per step over the
    payback intervals (or the steps left) repays what a rebalance costs.
    Its weights are the model's corrected by each rank's measured over
@@ -417,7 +421,8 @@ class LoadBalancer:
         #: the mean load of the last check, and this rank's
         self.last_mean = self.last_load = 0.0
         self.floor = 0.0
-        #: the imbalance the last rebalance's cut was predicted to leave
+        #: the imbalance of the ranks' whole steps the last rebalance's cut
+        #: was predicted to leave
         self.predicted_imbalance = 0.0
         self.n_rebalances = 0
         #: seconds the last rebalance took on the slowest rank, its cost model
@@ -537,12 +542,16 @@ class LoadBalancer:
                          ": rebalancing" if due else "")
         return due
 
-    def rebalanced(self, before: float, after: float) -> None:
-        """Record a rebalance that took the imbalance from ``before`` to ``after``."""
+    def rebalanced(self, before: float, after: float, after_total: float | None = None
+                   ) -> None:
+        """Record a rebalance that took the imbalance from ``before`` to
+        ``after`` (the new cut's prediction; ``after_total``: of the ranks'
+        whole steps, when the cut weighed phases)."""
         self.n_rebalances += 1
         self.last_imbalance = after
         self.floor = after
-        self.predicted_imbalance = max(float(after), 0.0)
+        self.predicted_imbalance = max(float(after if after_total is None else after_total),
+                                       0.0)
         if self.comm.rank == 0:
             logger.info("rebalanced: load imbalance %.4f -> %.4f (threshold %.4f)",
                         before, after, self.threshold)
@@ -804,7 +813,9 @@ class LoadBalancer:
             due = self.excess_paid >= cost and self.last_gain > cost
         cut_due = False
         if self.last_probes is not None and mean > 0:
-            cut_due = self._cut_error_due(loads, value, busiest, noise, mean, horizon,
+            total = float(loads.max()) / mean - 1.0
+            heaviest = int(np.flatnonzero(loads >= loads.max() * (1.0 - 1e-12))[-1])
+            cut_due = self._cut_error_due(loads, total, heaviest, noise, mean, horizon,
                                           window) and not due
         if rank == 0:
             cut = "" if self.last_probes is None else \
@@ -827,14 +838,15 @@ class LoadBalancer:
         moves the measured seconds (a slower core with even loads has a
         lighter subdomain already)."""
         assert self.last_probes is not None
+        # (the whole steps': the phases' imbalance that a cut leaves where
+        # they lie apart is rule 5's, and a new cut would leave it too)
         value, busiest = cut_error(loads, self.last_probes, self.core_tolerance,
-                                   self.last_phase_loads, self._cut_probes)
+                                   None, self._cut_probes)
         self.last_cut_error = value
         if busiest != measured_busiest:
             value = 0.0
         value = min(value, measured)
-        # (what the cut was predicted to leave, the phases lying apart, is
-        # no error of the model's: a new cut would leave it too)
+        # (what the cut was predicted to leave is no error of the model's)
         removable = max(value - self.predicted_imbalance - 2.0 * noise, 0.0)
         # (a few per cent: less is the cut's granularity, a lattice column)
         found = removable > 0 and \

@@ -639,7 +639,8 @@ class ParallelManager:
         self._decompose(cost=cost, particle_weights=per_array)
         self._migrate()
         assert self.decomposition is not None
-        self.balancer.rebalanced(before, self.decomposition.imbalance)
+        self.balancer.rebalanced(before, self.decomposition.imbalance,
+                                 self.decomposition.total_imbalance)
 
     def use_cost_model(self, cost_model: Callable[[], Mapping[str, np.ndarray]]) -> None:
         """Balance by cost from now on: ``cost_model()`` gives this rank's
