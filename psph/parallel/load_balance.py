@@ -818,8 +818,10 @@ class LoadBalancer:
             cut_due = self._cut_error_due(loads, total, heaviest, noise, mean, horizon,
                                           window) and not due
         if rank == 0:
-            cut = "" if self.last_probes is None else \
-                f", the cut's error {self.last_cut_error:.4f}"
+            probes = self.last_probes
+            cut = "" if probes is None or not np.all(probes > 0) else \
+                f", the cut's error {self.last_cut_error:.4f} (cores' probes " + \
+                "/".join(f"{v:.3f}" for v in probes / probes.min()) + ")"
             logger.debug("measured load imbalance %.4f, noise %.4f over %d steps%s: lost "
                          "%.3g s so far, a rebalance would save %.3g s against %.3g s%s",
                          value, noise, window, cut, self.excess_paid, self.last_gain,
