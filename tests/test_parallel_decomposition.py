@@ -393,6 +393,11 @@ def test_phase_weights_cut_for_the_sum_of_the_phases_maxima():
     np.testing.assert_allclose(phased.part_weights.sum(axis=0), [a.sum(), b.sum()])
     want = sum_of_maxima(phased) / (0.5 * (a.sum() + b.sum())) - 1.0
     assert phased.imbalance == pytest.approx(want, rel=1e-9)
+    # the whole steps' imbalance the cut leaves: its parts' totals
+    totals = phased.part_weights.sum(axis=1)
+    assert phased.total_imbalance == pytest.approx(totals.max() / totals.mean() - 1.0)
+    assert phased.total_imbalance < phased.imbalance
+    assert total.total_imbalance == pytest.approx(total.imbalance)
 
 
 @pytest.mark.parametrize("dim,nparts", [(2, 2), (2, 3), (3, 2), (3, 4)])
