@@ -646,35 +646,15 @@ def test_a_solver_hands_the_balancer_its_phases():
     assert_all_ranks(comm, problems, "solver phases")
 
 
-def test_a_slowed_core_is_divided_out_of_the_cut_error():
-    from psph.parallel.load_balance import core_speeds, cut_error
+def test_a_core_is_slowed_when_its_probe_is_beyond_the_tolerance():
+    from psph.parallel.load_balance import core_speeds
 
-    # rank 0 busy 20 % longer: its core 20 % slower explains all of it
-    value, _ = cut_error(np.array([1.2, 1.0]), np.array([1.2e-5, 1.0e-5]), 0.03)
-    assert value == pytest.approx(0.0, abs=1e-12)
-    # its core at speed: the subdomain costs more than the model said
-    value, busiest = cut_error(np.array([1.2, 1.0]), np.array([1.0e-5, 1.0e-5]), 0.03)
-    assert value == pytest.approx(1.2 / 1.1 - 1.0) and busiest == 0
-    # a probe within the tolerance is its own noise, not a slower core
+    # a probe within the tolerance of the fastest is its own noise
     np.testing.assert_array_equal(core_speeds(np.array([1.02, 1.0, 1.01]), 0.03), 1.0)
     np.testing.assert_allclose(core_speeds(np.array([1.5, 1.0, 1.0]), 0.03), [1.5, 1, 1])
-    # a cut made with rank 0's core 1.5x slower gave it less work: only a
-    # change since then counts
-    np.testing.assert_allclose(core_speeds(np.array([1.5, 1.0]), 0.03, np.array([1.5, 1.0])),
-                               1.0)
-    np.testing.assert_allclose(core_speeds(np.array([1.0, 1.0]), 0.03, np.array([1.5, 1.0])),
-                               [1.0, 1.5])
+    np.testing.assert_allclose(core_speeds(np.array([2.0, 2.2]), 0.03), [1.0, 1.1])
     # a missing probe (0) slows nothing
     np.testing.assert_array_equal(core_speeds(np.array([0.0, 1.0]), 0.03), 1.0)
-    # with phases: rank 1 slower in the pairs' phase on a core at speed
-    phases = np.array([[0.3, 1.0], [0.28, 1.1]])
-    value, busiest = cut_error(phases.sum(axis=1), np.ones(2), 0.03, phases)
-    from psph.parallel.decomposition import phase_imbalance
-    assert value == pytest.approx(phase_imbalance(phases)) and busiest == 1
-    # the same on a core 10 % slower than rank 0's: none left (phases divided too)
-    value, _ = cut_error(np.array([1.0, 1.1]), np.array([1.0, 1.1]), 0.03,
-                         np.array([[0.3, 0.7], [0.33, 0.77]]))
-    assert value == pytest.approx(0.0, abs=1e-12)
 
 
 def test_the_core_probe_times_a_fixed_computation():
@@ -683,6 +663,13 @@ def test_the_core_probe_times_a_fixed_computation():
     assert all(0 < s < 0.05 for s in seconds)
     with pytest.raises(ValueError, match="core_tolerance must be >= 0"):
         LoadBalancer(SerialCommunicator(), core_tolerance=-0.1)
+    # off by default (measured no gain); configure turns it on and off
+    lb = LoadBalancer(SerialCommunicator())
+    assert lb.core_probe is None
+    lb.configure(core_probe=True)
+    assert lb.core_probe is core_probe_seconds
+    lb.configure(core_probe=False)
+    assert lb.core_probe is None
 
 
 @pytest.mark.mpi(min_size=2)
@@ -735,7 +722,7 @@ def test_the_cut_error_is_corrected_without_waiting_and_a_slowed_core_is_not():
     assert_all_ranks(comm, problems, "the cut's error")
 
 
-def _region_run(comm, steps, cost_of, core_of_step, interval=50, pause=0.2):
+def _region_run(comm, steps, cost_of, core_of_step, interval=50, pause=0.3):
     """A real ParallelManager over a 120 x 10 lattice of fluid in [0, 2] x
     [0, 1], balanced by a model that counts particles, fed busy seconds of
     ``cost_of(x)`` per local particle (1e-4 s each) times
@@ -786,14 +773,15 @@ def test_a_region_that_costs_more_is_balanced_by_feedback_and_stays_so():
     """Particles beyond x = 1.4 cost 1.5 times what the model (a count)
     says, on cores at speed: the cut's error follows the region, not a
     rank. The balancer corrects it by each rank's measured over predicted
-    seconds within two early checks (a rebalance costs 0.2 s against the
+    seconds within two early checks (a rebalance costs 0.3 s against the
     8 ms a step lost: the ski-rental rule alone would wait until step 41),
-    the next cut from its feedback brings
-    the imbalance under 2.5 % (a lattice column of the region is 2.5 % of
-    a rank's load on 3 ranks), and then it stays put: no rebalance in
-    the last 200 of 300 steps (no oscillation), every particle on one rank
-    once. A rank's core slowed by a fifth over steps 31-60 (its probe
-    slowed as much), uniform costs, is waited out: no particle moves."""
+    which brings the imbalance from 13 % (2 ranks; 26 % on 3) under 5 %
+    (the 3-4 % the first cut leaves is about what a rebalance costs over
+    the payback intervals: a second one may or may not repay it, from
+    either rule), and then it stays put: at most three rebalances in 400
+    steps (no oscillation), every particle on one rank once. A rank's
+    core slowed by a fifth over steps 31-60 (its probe slowed as much),
+    uniform costs, is waited out: no particle moves."""
     comm = get_communicator()
     problems = []
 
@@ -803,14 +791,15 @@ def test_a_region_that_costs_more_is_balanced_by_feedback_and_stays_so():
     def at_speed(step, rank):
         return 1.0
 
-    lb, at, seen, pm = _region_run(comm, 300, region, at_speed)
-    if not at or at[0] > 21:
-        problems.append(f"the region's cost: rebalanced at {at}, expected first by step 21")
-    if any(s > 100 for s in at) or len(at) > 3:
+    lb, at, seen, pm = _region_run(comm, 400, region, at_speed)
+    if not at or at[0] > 21 or lb.n_cut_rebalances < 1:
+        problems.append(f"the region's cost: rebalanced at {at} ({lb.n_cut_rebalances} "
+                        f"for the cut), expected first by step 21")
+    if len(at) > 3:
         problems.append(f"rebalanced at {at}: not settled")
-    late = [v for s, v in seen if s > 100]
-    if not late or max(late) > 0.025:
-        problems.append(f"imbalance after step 100: {late}")
+    late = [v for s, v in seen[-3:]]
+    if max(late) > 0.05:
+        problems.append(f"imbalance at the last checks: {late} (rebalanced at {at})")
     gathered = gather_particles(pm)
     if comm.rank == 0 and not np.array_equal(np.sort(gathered["fluid"].gid),
                                              np.arange(120 * 10)):

@@ -827,3 +827,35 @@ def test_a_loop_that_writes_its_neighbours_is_an_error_on_several_ranks(tmp_path
     assert str(err.value).startswith(
         f"on {comm.size} MPI ranks: AddsToNeighbours.loop ({__file__}, line {line}): "
         "writes s_arho[s_idx], a property of the neighbour"), str(err.value)
+
+
+@pytest.mark.mpi
+def test_dam_break_with_the_cut_error_rule_equals_serial():
+    """``--balance-cut-error`` reaches the balancer (its core probe on; off
+    without the option) and a run that balances with it, checks every 5
+    steps so that its checks and any rebalance fall inside the run, gives
+    the serial run's particles by gid."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    args = ["--max-steps", "40", "--pfreq", "40"]
+    on_root(comm, lambda: run_serial(DAM_BREAK, ["--no-plot", "-d",
+                                                 os.path.join(base, "serial"), *args]))
+    app = run_parallel(dam_break_app(), ["-d", os.path.join(base, "parallel"), *args,
+                                         "--balance-cut-error", "--balance-interval", "5"])
+    lb = app.solver.load_balancer
+    problems = []
+    if lb.core_probe is None or lb.last_probes is None or lb.last_probes.size != comm.size:
+        problems.append(f"the probe did not run: {lb.core_probe}, {lb.last_probes}")
+    plain = dam_break_app()(fname="dam_break")
+    plain.setup(["-q", "--no-plot", "-d", os.path.join(base, "plain"), "--max-steps", "1",
+                 "--disable-output"])
+    if plain.solver.load_balancer.core_probe is not None:
+        problems.append("the probe is on without the option")
+    assert_all_ranks(comm, problems, "the option")
+
+    def check():
+        last = [io.get_files(os.path.join(base, d), "dam_break")[-1]
+                for d in ("serial", "parallel")]
+        return compare_by_gid(*last)
+
+    on_root(comm, check)

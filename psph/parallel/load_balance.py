@@ -83,26 +83,25 @@ The policy, in the order it applies:
    cut that minimises the sum of the phases' maxima. The steps of the most
    common number of phases count (a step with a halo rebuild has more).
 
-6. A steady imbalance that the *cut* causes (the cost model's error on a
+6. Optionally (``core_probe``, off by default: ``--balance-cut-error``), a
+   steady imbalance that the *cut* causes (the cost model's error on a
    rank's subdomain, which lasts until the cut moves) is told apart from a
    slowed core (the host's, which passes on its own) by a probe of each
    rank's core speed: a fixed computation, the same on every rank
    (:func:`core_probe_seconds`), timed at each measured check in the
-   check's own allreduce. Each rank's busy seconds divided by its core's
-   slowness against the fastest (a core within
-   :attr:`LoadBalancer.core_tolerance` of it counts as at speed; after a
-   cut made from measured seconds, the change since that cut's check)
-   leave the imbalance of the subdomains themselves (:func:`cut_error`,
-   of the whole steps: what the phases leave where they lie apart is rule
-   5's). Only what the measured seconds show too counts, less what the
-   cut was predicted to leave. When that is beyond twice its noise and
-   1 % at :attr:`LoadBalancer.persistence` checks in a row with the same
-   rank the busiest, the cut's error does not pass on its own, so no ski-rental
-   wait applies: the rebalance is due once the excess per step over the
-   payback intervals (or the steps left) repays what a rebalance costs.
-   Its weights are the model's corrected by each rank's measured over
-   predicted seconds (the feedback on the model's error that the next cut
-   uses). An imbalance the probe puts on a slowed core keeps rule 2.
+   check's own allreduce. When every core's probe reads within
+   :attr:`LoadBalancer.core_tolerance` of the fastest (:func:`core_speeds`),
+   the whole steps' measured imbalance (what the phases leave where they
+   lie apart is rule 5's: a new cut would leave it too), less what the cut
+   was predicted to leave, is the cut's error. When that exceeds 1 % and
+   twice its noise at :attr:`LoadBalancer.persistence` checks in a row
+   with the same rank the busiest, it does not pass on its own, so no
+   ski-rental wait applies: the rebalance is due once the excess per step
+   over the payback intervals (or the steps left) repays what a rebalance
+   costs. Its weights are the model's corrected by each rank's measured
+   over predicted seconds (the feedback on the model's error that the
+   next cut uses). An imbalance at a check that finds a core slowed keeps
+   rule 2.
 
 In *deterministic* mode the measured seconds are ignored: every check and
 every weight comes from the cost model, so repeated runs on the same rank
@@ -294,54 +293,15 @@ def core_probe_seconds(repeats: int = 5) -> float:
     return best
 
 
-def core_speeds(probes: np.ndarray, tolerance: float,
-                reference: np.ndarray | None = None) -> np.ndarray:
+def core_speeds(probes: np.ndarray, tolerance: float) -> np.ndarray:
     """Each rank's core slowness relative to the fastest rank's, from the
-    probes' seconds, or with ``reference`` (the probes of the check that
-    made the cut) the change of it since then (a cut made for a slower
-    core gave that core less work). 1 for a core within ``tolerance`` of
-    the fastest, or when a probe is missing: the probe's own noise is no
-    slowdown."""
+    probes' seconds: 1 for a core within ``tolerance`` of the fastest, or
+    when a probe is missing (the probe's own noise is no slowdown)."""
     probes = np.asarray(probes, dtype=float)
     if probes.size == 0 or not np.all(probes > 0):
         return np.ones(probes.size)
-    if reference is not None:
-        reference = np.asarray(reference, dtype=float)
-        if reference.shape != probes.shape or not np.all(reference > 0):
-            return np.ones(probes.size)
-        probes = probes / (reference / float(reference.min()))
     ratio = probes / float(probes.min())
     return np.where(np.abs(ratio - 1.0) > tolerance, ratio, 1.0)
-
-
-def cut_error(loads: np.ndarray, probes: np.ndarray, tolerance: float,
-              phase_loads: np.ndarray | None = None,
-              reference: np.ndarray | None = None) -> tuple[float, int]:
-    """The imbalance of the subdomains themselves: each rank's load divided
-    by its core's slowness (:func:`core_speeds`), then ``max / mean - 1``,
-    or with ``phase_loads`` (ranks x phases) the phases' imbalance
-    (:func:`~psph.parallel.decomposition.phase_imbalance`, at least the
-    totals'), and the busiest rank by it (the highest of equals; with
-    phases the slowest of the phase that loses most). A core slowed by
-    the host then leaves no cut error; a subdomain that costs more than
-    the model said does, on a core at speed or not. ``reference``: the
-    probes the cut was made with (:func:`core_speeds`)."""
-    loads = np.asarray(loads, dtype=float)
-    slow = core_speeds(probes, tolerance, reference)
-    own = loads / slow
-    mean = float(own.mean()) if own.size else 0.0
-    if mean <= 0:
-        return 0.0, max(own.size - 1, 0)
-    peak = float(own.max())
-    value = peak / mean - 1.0
-    busiest = int(np.flatnonzero(own >= peak * (1.0 - 1e-12))[-1])
-    if phase_loads is not None and np.asarray(phase_loads).sum() > 0:
-        phased = np.asarray(phase_loads, dtype=float) / slow[:, None]
-        value = max(value, phase_imbalance(phased))
-        excess = phased.max(axis=0) - phased.mean(axis=0)
-        worst = phased[:, int(np.argmax(excess))]
-        busiest = int(np.flatnonzero(worst >= worst.max() * (1.0 - 1e-12))[-1])
-    return value, busiest
 
 
 class LoadBalancer:
@@ -390,8 +350,10 @@ class LoadBalancer:
     core_probe
         The probe of this rank's core speed timed at each measured check
         (see the module docstring, rule 6): True for
-        :func:`core_probe_seconds`, False for none (then no imbalance is
-        taken as the cut's error), or a callable returning seconds.
+        :func:`core_probe_seconds`, False for none (the default: then no
+        imbalance is taken as the cut's error; measured on the 2-core VM,
+        the rule did not gain: docs/performance.md), or a callable
+        returning seconds.
     core_tolerance
         A core whose probe is within this fraction of the median rank's
         counts as at speed.
@@ -411,7 +373,7 @@ class LoadBalancer:
                  early_checks: int = 3,
                  queue_clock: Callable[[], float] | bool = True,
                  wall_clock: Callable[[], float] = time.perf_counter,
-                 core_probe: Callable[[], float] | bool = True,
+                 core_probe: Callable[[], float] | bool = False,
                  core_tolerance: float = 0.03) -> None:
         if not threshold >= 0:
             raise ValueError(f"load balance: threshold must be >= 0, got {threshold!r}")
@@ -463,15 +425,12 @@ class LoadBalancer:
                              f"{core_tolerance!r}")
         self.core_tolerance = float(core_tolerance)
         #: the last measured check's probes (seconds, one per rank; None
-        #: without), its cut error (the subdomains' imbalance, the cores'
-        #: speeds divided out) and the checks in a row that found one
+        #: without), its cut error (the whole steps' imbalance when every
+        #: core is at speed, else 0) and the checks in a row that found one
         self.last_probes: np.ndarray | None = None
         self.last_cut_error = 0.0
         self._cut_checks = 0
-        self._cut_busiest = -1
-        #: the probes of the check that made the last cut (None: a cut by
-        #: the model alone, which took every core for equal)
-        self._cut_probes: np.ndarray | None = None
+        self._cut_busiest = self._heaviest = -1
         #: the rebalances made for the cut's error (rule 6), of all made
         self.n_cut_rebalances = 0
         #: the relative noise of the last measured check's imbalance, the
@@ -491,9 +450,12 @@ class LoadBalancer:
     def configure(self, *, interval: int | None = None, initial_tolerance: float | None = None,
                   persistence: int | None = None, deterministic: bool | None = None,
                   fine_threshold: float | None = None, payback_checks: int | None = None,
-                  early_interval: int | None = None, early_checks: int | None = None
-                  ) -> None:
-        """Change the policy's settings (those given)."""
+                  early_interval: int | None = None, early_checks: int | None = None,
+                  core_probe: bool | None = None) -> None:
+        """Change the policy's settings (those given; ``core_probe`` True
+        for :func:`core_probe_seconds`, False for none)."""
+        if core_probe is not None:
+            self.core_probe = core_probe_seconds if core_probe else None
         if early_interval is not None:
             self.early_interval = self._count("early_interval", early_interval)
         if early_checks is not None:
@@ -568,7 +530,6 @@ class LoadBalancer:
         self._rebalance = rebalance
         self._steps = 0
         self._imbalanced_checks = self._cut_checks = 0
-        self._cut_probes = None
         self.excess_paid = 0.0
         self._checked_at = self._early_left = 0
         self._seconds = {}
@@ -701,17 +662,13 @@ class LoadBalancer:
         if self.check(load, threshold):
             self._do_rebalance(weights, start)
 
-    def _do_rebalance(self, weights: Weights, start: float,
-                      measured_probes: np.ndarray | None = None) -> None:
+    def _do_rebalance(self, weights: Weights, start: float) -> None:
         """Rebalance by ``weights``; ``start``: the clock when their cost
-        model began (a rebalance's cost includes it); ``measured_probes``:
-        the core probes of the check whose measured seconds the weights
-        hold (None for the model's alone)."""
+        model began (a rebalance's cost includes it)."""
         assert self._rebalance is not None
         self._imbalanced_checks = 0
         self._cut_checks = 0
         self.excess_paid = 0.0
-        self._cut_probes = measured_probes
         self._rebalance_calls += 1
         self._rebalance(weights)
         # (the slowest rank's: every rank then weighs the same cost)
@@ -750,9 +707,9 @@ class LoadBalancer:
         phase that loses the most (in the same allreduce).
 
         ``probe`` (given on every rank or on none) is this rank's core-speed
-        probe in seconds: the loads divided by the cores' speeds then give
-        the cut's error (:func:`cut_error`, rule 6 of the module docstring),
-        due without the ski-rental wait.
+        probe in seconds: with every core at speed the imbalance is the
+        cut's error (rule 6 of the module docstring), due without the
+        ski-rental wait.
         """
         size, rank = self.comm.size, self.comm.rank
         nk = 0 if phase_loads is None else len(phase_loads)
@@ -814,9 +771,8 @@ class LoadBalancer:
         cut_due = False
         if self.last_probes is not None and mean > 0:
             total = float(loads.max()) / mean - 1.0
-            heaviest = int(np.flatnonzero(loads >= loads.max() * (1.0 - 1e-12))[-1])
-            cut_due = self._cut_error_due(loads, total, heaviest, noise, mean, horizon,
-                                          window) and not due
+            self._heaviest = int(np.flatnonzero(loads >= loads.max() * (1.0 - 1e-12))[-1])
+            cut_due = self._cut_error_due(total, noise, mean, horizon, window) and not due
         if rank == 0:
             probes = self.last_probes
             cut = "" if probes is None or not np.all(probes > 0) else \
@@ -831,28 +787,22 @@ class LoadBalancer:
             self.n_cut_rebalances += 1
         return due or cut_due
 
-    def _cut_error_due(self, loads: np.ndarray, measured: float, measured_busiest: int,
-                       noise: float, mean: float, horizon: int, window: int) -> bool:
-        """Rule 6 of the module docstring: whether the cut's error (the
-        loads with the cores' speeds divided out) is due for a rebalance,
-        with no ski-rental wait (it lasts until the cut moves). Only what
-        the measured loads show too, on the same rank, counts: a rebalance
-        moves the measured seconds (a slower core with even loads has a
-        lighter subdomain already)."""
+    def _cut_error_due(self, measured: float, noise: float, mean: float, horizon: int,
+                       window: int) -> bool:
+        """Rule 6 of the module docstring: whether the whole steps' measured
+        imbalance, every core at speed by its probe, is the cut's error due
+        for a rebalance, with no ski-rental wait (it lasts until the cut
+        moves)."""
         assert self.last_probes is not None
-        # (the whole steps': the phases' imbalance that a cut leaves where
-        # they lie apart is rule 5's, and a new cut would leave it too)
-        value, busiest = cut_error(loads, self.last_probes, self.core_tolerance,
-                                   None, self._cut_probes)
+        at_speed = bool(np.all(core_speeds(self.last_probes, self.core_tolerance) == 1.0))
+        value = measured if at_speed else 0.0
         self.last_cut_error = value
-        if busiest != measured_busiest:
-            value = 0.0
-        value = min(value, measured)
         # (what the cut was predicted to leave is no error of the model's)
         removable = max(value - self.predicted_imbalance - 2.0 * noise, 0.0)
         # (a few per cent: less is the cut's granularity, a lattice column)
         found = removable > 0 and \
             value - self.predicted_imbalance > 0.5 * min(self.threshold, self.fine_threshold)
+        busiest = self._heaviest
         if not found:
             self._cut_checks = 0
         elif busiest != self._cut_busiest or self._cut_checks == 0:
@@ -923,4 +873,4 @@ class LoadBalancer:
             # gets fewer particles).
             speed = min(max(mine / predicted, 0.5), 2.0)
             weights = {n: w * speed for n, w in weights.items()}
-        self._do_rebalance(weights, start, self.last_probes)
+        self._do_rebalance(weights, start)

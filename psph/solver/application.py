@@ -968,6 +968,11 @@ class Application:
             help="MPI load balance by the cost model only, so that repeated runs on "
                  "the same number of ranks give bitwise equal results (a rank slowed "
                  "by another job is not relieved)")
+        add("--balance-cut-error", action="store_true",
+            help="under MPI, probe each core's speed at the load checks and correct a "
+                 "steady imbalance found with every core at speed (the cut's own error) "
+                 "without waiting for it to cost a rebalance; off by default, as on 2 "
+                 "ranks of a 2-core machine it measured no gain (docs/parallel.md)")
         add("--overlap-halo", action="store_true",
             help="under MPI, post the halo refreshes inside the evaluation that the plan "
                  "can overlap (the Adami walls' refresh) and complete them after the "
@@ -1496,6 +1501,8 @@ class Application:
         solver.show_progress = not (o.quiet or o.no_progress)
         if o.deterministic:
             solver.set_deterministic(True)
+        if o.balance_cut_error:
+            solver.balance_cut_error = True
 
     # -- one run per output directory; restart provenance --------------------------------
     def _lock_output_directory(self) -> None:

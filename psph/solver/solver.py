@@ -220,7 +220,7 @@ class Solver:
         self.min_dt_fraction = min_dt_fraction
         for key in kwargs:
             if key not in ("output_only_real", "reorder_freq", "balance_interval",
-                           "deterministic"):
+                           "deterministic", "balance_cut_error"):
                 raise TypeError(f"Solver: unknown argument {key!r}")
         #: every this many steps, MPI runs check the load by cost (see
         #: :class:`psph.parallel.load_balance.LoadBalancer`; 0: by count)
@@ -228,6 +228,10 @@ class Solver:
         #: balance by the cost model only, so that repeated runs on the same
         #: rank count are bitwise equal (see docs/parallel.md)
         self.deterministic = bool(kwargs.get("deterministic", False))
+        #: MPI runs tell the cut's own error from a slowed core by a probe of
+        #: each core's speed and correct it without the ski-rental wait (off
+        #: by default: measured no gain on the 2-core VM; docs/parallel.md)
+        self.balance_cut_error = bool(kwargs.get("balance_cut_error", False))
         # Output holds the real particles only (PySPH's default): every psph
         # output file restarts the run, and a restart file has no copies.
         if not kwargs.get("output_only_real", True):
@@ -512,7 +516,8 @@ class Solver:
             # Halo copies carry only what the compiled passes read from them.
             pm.set_halo_props(ae.plan.copy_properties)
             pm.balancer.configure(interval=self.balance_interval,
-                                  deterministic=self.deterministic)
+                                  deterministic=self.deterministic,
+                                  core_probe=self.balance_cut_error)
             pm.use_cost_model(self._particle_costs)
             pm.balancer.steps_left = self.steps_left
             self.load_balancer = pm.balancer
