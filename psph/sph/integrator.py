@@ -41,6 +41,7 @@ from ..base.protocols import HaloRefresher, Kernel, NeighbourSearch
 from ..base.read_only import run_callbacks
 from ..base.reduce_array import parallel_reduce_array
 from .acceleration_eval import AccelerationEval
+from .integrator_step import PEFRL_CHI, PEFRL_XI
 
 _STAGE = re.compile(r"^stage(\d+)$")
 
@@ -124,7 +125,28 @@ class Integrator:
             ae.set_halo(halo)
         self.acceleration_eval = ae
         self.domain_updater = domain_updater
+        self._check_rates_written(ae)
         return ae
+
+    def _check_rates_written(self, ae: AccelerationEval) -> None:
+        """Refuse a stepper whose ``rates_written`` no equation writes on its
+        array (unless Python the plan does not see runs among the groups)."""
+        plan = ae.plan
+        if plan.stale_at_update is None:
+            return
+        written: dict[str, set[str]] = {}
+        for gp in plan.groups:
+            for p in gp.passes:
+                written.setdefault(p.dest, set()).update(p.writes)
+        for name, stepper in self.steppers.items():
+            needed = tuple(getattr(stepper, "rates_written", ()))
+            if needed and not set(needed) & written.get(name, set()):
+                raise ValueError(
+                    f"{type(stepper).__name__} of array {name!r} steps with "
+                    f"{', '.join(needed)}, which no equation writes on {name!r}: they would "
+                    f"keep their initial values every step; add an equation that writes "
+                    f"them (XSPHCorrection({name!r}, [{name!r}]) writes the transport "
+                    f"velocity ax = u + its correction)")
 
     def set_post_stage_callback(self, callback: Callable[[float, float, int], None]) -> None:
         """``callback(t, dt, stage)`` runs after every stage."""
@@ -377,3 +399,57 @@ class TVDRK3Integrator(Integrator):
         self.stage3()
         self.update_domain()
         self.do_post_stage(dt, 3)
+
+
+class LeapFrogIntegrator(PECIntegrator):
+    r"""Drift-kick-drift leap-frog for
+    :class:`~psph.sph.integrator_step.LeapFrogStep` (PySPH's): ``stage1``
+    drifts to the half step, one evaluation there at :math:`t + \Delta t/2`,
+    ``stage2`` kicks and drifts the second half.
+
+    The order of stages is that of :class:`PECIntegrator`, ``initialize``
+    included (for steppers that store the step's start, such as
+    :class:`~psph.sph.integrator_step.WCSPHBoundaryStep` beside a leap-frog
+    fluid; PySPH 1.0b2 does not call it), so any PEC stepper runs with it as
+    with :class:`PECIntegrator`. The first stage uses no accelerations: the
+    evaluation the solver makes before the first step is not needed.
+    """
+
+    needs_initial_acceleration = False
+
+
+class PEFRLIntegrator(Integrator):
+    r"""The position-extended Forest-Ruth-like integrator of Omelyan, Mryglod
+    & Folk (2002, Comput. Phys. Commun. 146, 188) for
+    :class:`~psph.sph.integrator_step.PEFRLStep` (PySPH's): five stages with
+    an evaluation between each two, four a step, fourth order and
+    symplectic for forces that depend on the positions alone.
+
+    The stages' drifts carry the positions to the times
+    :math:`t + c_k \Delta t`, :math:`c = (\xi, \xi + \chi, 1 - \xi - \chi,
+    1 - \xi, 1)`, at which the evaluations after them run and the
+    post-stage callbacks are told they are (the same times as PySPH's). With
+    the kicks' weights :math:`((1 - 2\lambda)/2, \lambda, \lambda,
+    (1 - 2\lambda)/2)` these are a quadrature rule exact for cubics in time.
+    """
+
+    evaluations_per_step = 4
+    needs_initial_acceleration = False
+
+    def stage4(self) -> None:
+        self._stage("stage4")
+
+    def stage5(self) -> None:
+        self._stage("stage5")
+
+    def one_timestep(self, t: float, dt: float) -> None:
+        times = (PEFRL_XI, PEFRL_XI + PEFRL_CHI, 1.0 - PEFRL_XI - PEFRL_CHI, 1.0 - PEFRL_XI)
+        self.initialize()
+        for stage, fraction in enumerate(times, start=1):
+            self._stage(f"stage{stage}")
+            self.update_domain()
+            self.do_post_stage(fraction * dt, stage)
+            self.compute_accelerations(t + fraction * dt)
+        self.stage5()
+        self.update_domain()
+        self.do_post_stage(dt, 5)
