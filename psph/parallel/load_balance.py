@@ -272,7 +272,8 @@ _PROBE_VALUES = np.linspace(1.0, 2.0, 4096)
 def core_probe_seconds(repeats: int = 5) -> float:
     """The seconds of a fixed computation on this rank's core: the least of
     ``repeats`` timings of a few vector operations on 4,096 doubles that
-    stay in the first-level cache (about 10 us each on the 2-core VM), so
+    stay in the first-level cache (about 18 us a timing, some 100 us a
+    call with its 5 timings, in-process on the 2-core VM, loaded), so
     that an interruption lengthens one timing, not the least, and the
     result is the core's speed, whatever the rank's particles. The same
     work on every rank: ranks whose probes differ run on cores of
@@ -355,7 +356,7 @@ class LoadBalancer:
         the rule did not gain: docs/performance.md), or a callable
         returning seconds.
     core_tolerance
-        A core whose probe is within this fraction of the median rank's
+        A core whose probe is within this fraction of the fastest rank's
         counts as at speed.
 
     Attributes
