@@ -72,6 +72,17 @@ CHUNK = 131072
 _cursor = [0]
 
 
+def work_buffer(rank: int, n: int, huge: bool) -> np.ndarray:
+    """``n`` random float64 for the numpy work, in huge pages or not (NumPy
+    advises the kernel to use huge pages for arrays of 4 MB or more)."""
+    from numpy._core import multiarray
+
+    multiarray._set_madvise_hugepage(huge)  # type: ignore[attr-defined]
+    base = np.empty(max(n, (5 << 20) // 8) if huge else n)
+    base[:] = np.random.default_rng(rank).random(base.size)
+    return base[:n]
+
+
 def work_until(deadline: float, kind: str, junk: np.ndarray) -> None:
     """Busy (or, ``sleep``, idle) until the clock reads ``deadline``."""
     if kind == "numpy":
@@ -222,6 +233,9 @@ def main() -> None:
     p.add_argument("--calls-of", nargs="+", default=["Allreduce"], choices=CALLS)
     p.add_argument("--calls", type=int, default=200)
     p.add_argument("--touch", type=float, default=3.2, help="MB the numpy work streams")
+    p.add_argument("--pages", choices=("small", "huge"), default="small",
+                   help="the numpy work's buffer in 4 kB pages (NumPy's own "
+                        "transparent-huge-page advice off) or in huge pages (advised)")
     p.add_argument("--bytes", type=int, default=32000,
                    help="bytes each way of Alltoallv and psph-alltoallv")
     p.add_argument("--rounds", type=int, default=3)
@@ -232,7 +246,7 @@ def main() -> None:
         raise SystemExit("bench_mpi_call_cost: run it under mpiexec -n 2")
     if args.watchdog:
         comm.start_watchdog()
-    junk = np.random.default_rng(comm.rank).random(max(4096, int(args.touch * 1e6 / 8)))
+    junk = work_buffer(comm.rank, max(4096, int(args.touch * 1e6 / 8)), args.pages == "huge")
     rows: dict[tuple[Any, ...], list[tuple[float, float, float]]] = {}
     combos = list(itertools.product(args.calls_of, args.kind, args.wait, args.work, args.late))
     for _ in range(args.rounds):
@@ -245,7 +259,8 @@ def main() -> None:
         level = {comm.MPI.THREAD_SINGLE: "single", comm.MPI.THREAD_FUNNELED: "funneled",
                  comm.MPI.THREAD_SERIALIZED: "serialized",
                  comm.MPI.THREAD_MULTIPLE: "multiple"}[comm.MPI.Query_thread()]
-        print(f"{comm.size} ranks, thread level {level}, numpy work over {args.touch:g} MB, "
+        print(f"{comm.size} ranks, thread level {level}, numpy work over {args.touch:g} MB "
+              f"({args.pages} pages), "
               f"watchdog "
               f"{'on' if comm.watchdog else 'off'}; {args.calls} calls x {args.rounds} "
               "rounds; us, medians over calls, then over rounds (own / after / again)")
