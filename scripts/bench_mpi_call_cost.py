@@ -29,7 +29,8 @@ buffers), ``allreduce`` (a pickled Python float), ``psph`` (psph's
 included), ``Alltoallv`` / ``psph-alltoallv`` (``--bytes`` each way, raw
 and through psph's ``alltoallv_bytes``: the domain update's), ``Sendrecv``
 (8 bytes with the neighbour), ``Isend`` (8 bytes,
-``Isend``/``Irecv`` then ``Waitall``), ``Barrier``, ``shm`` (no MPI: a
+``Isend``/``Irecv`` then ``Waitall``), ``Sendrecv-bytes`` and
+``Isend-bytes`` (the same with ``--bytes``), ``Barrier``, ``shm`` (no MPI: a
 handshake through a shared-memory page, spun on in Python; 2 ranks),
 ``Iprobe`` (one ``MPI_Iprobe`` with no message to find: a pass of MPI's
 progress engine, no peer) and ``numpy`` (three small NumPy operations: no
@@ -60,7 +61,7 @@ import numpy as np
 from psph.parallel.communicator import MPICommunicator
 
 CALLS = ("Allreduce", "allreduce", "psph", "Sendrecv", "Isend", "Barrier", "Alltoallv",
-         "psph-alltoallv", "shm", "Iprobe", "numpy")
+         "psph-alltoallv", "Sendrecv-bytes", "Isend-bytes", "shm", "Iprobe", "numpy")
 #: calls that wait for no peer (their "after" means nothing)
 LOCAL = ("Iprobe", "numpy")
 KINDS = ("numpy", "spin", "sleep")
@@ -153,6 +154,15 @@ def make_call(comm: MPICommunicator, name: str, nbytes: int = 32000
         return (lambda: MPI.Request.Waitall(post()), post)
     if name == "Barrier":
         return raw.Barrier, raw.Ibarrier
+    if name in ("Sendrecv-bytes", "Isend-bytes"):
+        sbytes = np.zeros(nbytes, dtype=np.uint8)
+        rbytes = np.empty_like(sbytes)
+        if name == "Sendrecv-bytes":
+            return (lambda: raw.Sendrecv(sbytes, right, 7, rbytes, left, 7)), lambda: None
+
+        def post_bytes() -> Any:
+            return [raw.Irecv(rbytes, left, 8), raw.Isend(sbytes, right, 8)]
+        return (lambda: MPI.Request.Waitall(post_bytes())), post_bytes
     if name in ("Alltoallv", "psph-alltoallv"):
         counts = [0 if q == rank else nbytes for q in range(size)]
         displs = np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist()
@@ -187,7 +197,8 @@ def measure(comm: MPICommunicator, name: str, work_us: float, late_us: float, ki
     blocking, post = make_call(comm, name, nbytes)
     late_rank = comm.size - 1
     is_late = comm.rank == late_rank
-    if wait == "test" and name in ("Sendrecv", "allreduce", "shm", "Iprobe", "numpy"):
+    if wait == "test" and name in ("Sendrecv", "Sendrecv-bytes", "allreduce", "shm", "Iprobe",
+                                   "numpy"):
         # (no nonblocking form: mpi4py's pickled allreduce is no MPI_Allreduce)
         wait = "block"
     entry, exit_, again = np.empty(calls), np.empty(calls), np.empty(calls)
@@ -237,7 +248,7 @@ def main() -> None:
                    help="the numpy work's buffer in 4 kB pages (NumPy's own "
                         "transparent-huge-page advice off) or in huge pages (advised)")
     p.add_argument("--bytes", type=int, default=32000,
-                   help="bytes each way of Alltoallv and psph-alltoallv")
+                   help="bytes each way of Alltoallv, psph-alltoallv, *-bytes")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--watchdog", action="store_true", help="start psph's watchdog thread")
     args = p.parse_args()
