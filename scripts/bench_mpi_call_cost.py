@@ -30,8 +30,10 @@ included), ``Alltoallv`` / ``psph-alltoallv`` (``--bytes`` each way, raw
 and through psph's ``alltoallv_bytes``: the domain update's), ``Sendrecv``
 (8 bytes with the neighbour), ``Isend`` (8 bytes,
 ``Isend``/``Irecv`` then ``Waitall``), ``Sendrecv-bytes`` and
-``Isend-bytes`` (the same with ``--bytes``), ``Barrier``, ``shm`` (no MPI: a
-handshake through a shared-memory page, spun on in Python; 2 ranks),
+``Isend-bytes`` (the same with ``--bytes``), ``psph-marks`` and
+``psph-marks-alltoallv`` (the bare ``Allreduce`` / ``Alltoallv`` inside psph's
+marks: its clocks and the watchdog's, without psph's argument handling),
+``Barrier``, ``shm`` (no MPI: a handshake through a shared-memory page, spun on in Python; 2 ranks),
 ``Iprobe`` (one ``MPI_Iprobe`` with no message to find: a pass of MPI's
 progress engine, no peer) and ``numpy`` (three small NumPy operations: no
 MPI, no peer), the last two to tell a cold code path from communication.
@@ -61,7 +63,8 @@ import numpy as np
 from psph.parallel.communicator import MPICommunicator
 
 CALLS = ("Allreduce", "allreduce", "psph", "Sendrecv", "Isend", "Barrier", "Alltoallv",
-         "psph-alltoallv", "Sendrecv-bytes", "Isend-bytes", "shm", "Iprobe", "numpy")
+         "psph-alltoallv", "Sendrecv-bytes", "Isend-bytes", "psph-marks", "psph-marks-alltoallv",
+         "shm", "Iprobe", "numpy")
 #: calls that wait for no peer (their "after" means nothing)
 LOCAL = ("Iprobe", "numpy")
 KINDS = ("numpy", "spin", "sleep")
@@ -144,6 +147,12 @@ def make_call(comm: MPICommunicator, name: str, nbytes: int = 32000
     if name == "psph":
         return (lambda: comm.allreduce(send, "max"),
                 lambda: raw.Iallreduce(send, recv, op=MPI.MAX))
+    if name == "psph-marks":  # psph's marks (clock, watchdog) around the bare call
+        def marked() -> None:
+            t0 = comm._tic()
+            raw.Allreduce(send, recv, op=MPI.MAX)
+            comm._toc(t0)
+        return marked, lambda: raw.Iallreduce(send, recv, op=MPI.MAX)
     if name == "Sendrecv":
         return (lambda: raw.Sendrecv(send, right, 5, recv, left, 5),
                 lambda: MPI.Request  # (no single request: not used with --wait test)
@@ -163,7 +172,7 @@ def make_call(comm: MPICommunicator, name: str, nbytes: int = 32000
         def post_bytes() -> Any:
             return [raw.Irecv(rbytes, left, 8), raw.Isend(sbytes, right, 8)]
         return (lambda: MPI.Request.Waitall(post_bytes())), post_bytes
-    if name in ("Alltoallv", "psph-alltoallv"):
+    if name in ("Alltoallv", "psph-alltoallv", "psph-marks-alltoallv"):
         counts = [0 if q == rank else nbytes for q in range(size)]
         displs = np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist()
         sbuf = np.zeros(sum(counts), dtype=np.uint8)
@@ -173,6 +182,12 @@ def make_call(comm: MPICommunicator, name: str, nbytes: int = 32000
             layout = (counts, displs)
             return (lambda: comm.alltoallv_bytes(sbuf, layout, rbuf, layout),
                     lambda: raw.Ialltoallv(*spec))
+        if name == "psph-marks-alltoallv":
+            def marked_exchange() -> None:
+                t0 = comm._tic()
+                raw.Alltoallv(*spec)
+                comm._toc(t0)
+            return marked_exchange, lambda: raw.Ialltoallv(*spec)
         return (lambda: raw.Alltoallv(*spec)), lambda: raw.Ialltoallv(*spec)
     if name == "shm":
         return shared_flag_exchange(comm), lambda: None
