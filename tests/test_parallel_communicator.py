@@ -330,3 +330,55 @@ def test_get_communicator_with_psph_mpi():
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "mpi 0 1"
+
+
+def test_mpich_defaults_fill_only_what_the_environment_leaves_unset():
+    from psph.parallel.communicator import MPICH_DEFAULTS, apply_mpich_defaults
+
+    name = "MPIR_CVAR_DEVICE_COLLECTIVES"
+    assert MPICH_DEFAULTS[name] == "none"
+    env = {"PATH": "/bin"}
+    assert apply_mpich_defaults(env) == {name: "none"}
+    assert env[name] == "none"
+    env = {name: "percoll"}  # the user's own value wins
+    assert apply_mpich_defaults(env) == {} and env == {name: "percoll"}
+    env = {name: " "}  # (an empty value is no value)
+    assert apply_mpich_defaults(env) == {name: "none"}
+    env = {"PSPH_MPICH_DEFAULTS": "0"}  # all left to MPICH
+    assert apply_mpich_defaults(env) == {} and name not in env
+
+
+#: reads MPICH's MPIR_CVAR_DEVICE_COLLECTIVES through MPI_T from the MPI
+#: library the process runs (0 all, 1 none, 2 percoll: MPICH's default)
+_READ_CVAR = """
+import ctypes
+from psph.parallel import get_communicator, MPICommunicator
+c = get_communicator()
+assert isinstance(c, MPICommunicator), type(c)
+path = next(line.split()[-1] for line in open("/proc/self/maps")
+            if "/libmpi" in line and ".so" in line)
+lib = ctypes.CDLL(path)
+provided, index, count, value = (ctypes.c_int() for _ in range(4))
+handle = ctypes.c_void_p()
+assert lib.MPI_T_init_thread(0, ctypes.byref(provided)) == 0
+assert lib.MPI_T_cvar_get_index(b"MPIR_CVAR_DEVICE_COLLECTIVES", ctypes.byref(index)) == 0
+assert lib.MPI_T_cvar_handle_alloc(index, None, ctypes.byref(handle), ctypes.byref(count)) == 0
+assert lib.MPI_T_cvar_read(handle, ctypes.byref(value)) == 0
+print("cvar", value.value)
+"""
+
+
+@pytest.mark.parametrize("setting, expected", [({}, 1), ({"PSPH_MPICH_DEFAULTS": "0"}, 2),
+                                               ({"MPIR_CVAR_DEVICE_COLLECTIVES": "all"}, 0)])
+def test_the_mpich_default_reaches_mpi_and_the_users_own_setting_wins(setting, expected):
+    """psph's default is in the environment before MPI_Init (MPI itself
+    reports it); PSPH_MPICH_DEFAULTS=0 or the user's own value wins."""
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("PMI_", "HYDRA", "MPI", "PSPH_MPICH"))}
+    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    env["PSPH_MPI"] = "1"
+    env.update(setting)
+    out = subprocess.run([sys.executable, "-c", _READ_CVAR], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == f"cvar {expected}"
