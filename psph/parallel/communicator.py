@@ -726,31 +726,6 @@ class Communicator(Protocol):
 
 _COMM: Communicator | None = None
 
-#: MPICH settings psph makes before MPI starts, each only where the
-#: environment does not set it (a user's own value wins; ``PSPH_MPICH_DEFAULTS=0``
-#: leaves them all to MPICH). Other MPI libraries ignore ``MPIR_CVAR_*``.
-#: ``MPIR_CVAR_DEVICE_COLLECTIVES=none``: MPICH's generic collectives over
-#: point-to-point messages instead of its device's shared-memory ones, whose
-#: calls cost more right after compute (docs/performance.md, "Two ranks: what
-#: one MPI call costs after compute, and why").
-MPICH_DEFAULTS = {"MPIR_CVAR_DEVICE_COLLECTIVES": "none"}
-
-
-def apply_mpich_defaults(environ: Any = None) -> dict[str, str]:
-    """Set :data:`MPICH_DEFAULTS` in ``environ`` (``os.environ``) where it has
-    no value of its own, unless ``PSPH_MPICH_DEFAULTS=0``; returns the
-    settings made. Effective only before MPI starts (the first import of
-    ``mpi4py.MPI``): MPICH reads them in ``MPI_Init``."""
-    environ = os.environ if environ is None else environ
-    if environ.get("PSPH_MPICH_DEFAULTS", "").strip() == "0":
-        return {}
-    made = {}
-    for name, value in MPICH_DEFAULTS.items():
-        if not environ.get(name, "").strip():
-            environ[name] = value
-            made[name] = value
-    return made
-
 
 #: Environment variables that an MPI launcher gives the processes it starts
 #: (MPICH's Hydra and Intel MPI: PMI_*; PMIx launchers such as Open MPI's
@@ -788,9 +763,6 @@ def get_communicator() -> Communicator:
     launcher started would be a one-rank MPI job anyway; not importing
     mpi4py there saves initialising MPI (about 0.1 s of every serial start).
 
-    Before MPI starts, MPICH's settings :data:`MPICH_DEFAULTS` are made
-    where the environment has none (:func:`apply_mpich_defaults`).
-
     Under a launcher, MPI's start-up is watched (:mod:`psph.parallel.start_watch`):
     a rank still waiting in it after ``PSPH_MPI_START_TIMEOUT`` seconds (60 by
     default) is ended with a message, since another rank probably failed
@@ -801,8 +773,6 @@ def get_communicator() -> Communicator:
         if os.environ.get("PSPH_NO_MPI", "") not in ("", "0") or not launched_by_mpi():
             _COMM = SerialCommunicator()
         else:
-            if "mpi4py.MPI" not in sys.modules:  # (else MPI has started)
-                apply_mpich_defaults()
             try:
                 # MPI_Init holds the GIL: a rank that never starts MPI (it
                 # failed before importing psph) would keep this one waiting
