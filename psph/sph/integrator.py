@@ -41,6 +41,7 @@ from ..base.protocols import HaloRefresher, Kernel, NeighbourSearch
 from ..base.read_only import run_callbacks
 from ..base.reduce_array import parallel_reduce_array
 from .acceleration_eval import AccelerationEval
+from .integrator_step import PEFRL_CHI, PEFRL_XI
 
 _STAGE = re.compile(r"^stage(\d+)$")
 
@@ -85,6 +86,10 @@ class Integrator:
         self.post_stage_callbacks: list[Callable[[float, float, int], None]] = []
         self.t = 0.0
         self.dt = 0.0
+        # the time the stages have reached (PySPH's: what the last
+        # post-stage call said), given to the steppers' py_<stage> methods
+        self._stage_time = 0.0
+        self._python_stages: dict[str, list[tuple[str, Callable[..., Any]]]] = {}
         self.particles: list[Any] = []
 
     def __repr__(self) -> str:
@@ -93,13 +98,15 @@ class Integrator:
 
     # -- set-up ---------------------------------------------------------------------
     def stage_names(self) -> list[str]:
-        """The stepper methods to compile: ``initialize`` and ``stage<N>``."""
+        """The stages the steppers have: ``initialize`` and ``stage<N>``
+        (compiled), also those given only as ``py_<stage>`` methods."""
         names = set()
         for st in self.steppers.values():
             for attr in dir(st):
-                if (attr == "initialize" or _STAGE.match(attr)) and \
+                name = attr[3:] if attr.startswith("py_") else attr
+                if (name == "initialize" or _STAGE.match(name)) and \
                         callable(getattr(st, attr)):
-                    names.add(attr)
+                    names.add(name)
         def order(name: str) -> tuple[bool, int]:
             m = _STAGE.match(name)
             return (name != "initialize", int(m.group(1)) if m else 0)
@@ -124,16 +131,60 @@ class Integrator:
             ae.set_halo(halo)
         self.acceleration_eval = ae
         self.domain_updater = domain_updater
+        self._python_stages = self.python_stages()
+        self._check_rates_written(ae)
         return ae
+
+    def _check_rates_written(self, ae: AccelerationEval) -> None:
+        """Refuse a stepper whose ``rates_written`` no equation writes on its
+        array (unless Python the plan does not see runs among the groups)."""
+        plan = ae.plan
+        if plan.stale_at_update is None:
+            return
+        written: dict[str, set[str]] = {}
+        for gp in plan.groups:
+            for p in gp.passes:
+                written.setdefault(p.dest, set()).update(p.writes)
+        for name, stepper in self.steppers.items():
+            needed = tuple(getattr(stepper, "rates_written", ()))
+            if needed and not set(needed) & written.get(name, set()):
+                raise ValueError(
+                    f"{type(stepper).__name__} of array {name!r} steps with "
+                    f"{', '.join(needed)}, which no equation writes on {name!r}: they would "
+                    f"keep their initial values every step; add an equation that writes "
+                    f"them (XSPHCorrection({name!r}, [{name!r}]) writes the transport "
+                    f"velocity ax = u + its correction)")
 
     def set_post_stage_callback(self, callback: Callable[[float, float, int], None]) -> None:
         """``callback(t, dt, stage)`` runs after every stage."""
         self.post_stage_callbacks.append(callback)
 
     # -- the building blocks ----------------------------------------------------------
+    def python_stages(self) -> dict[str, list[tuple[str, Callable[..., Any]]]]:
+        """Stage name -> ``[(array, stepper.py_<stage>)]``: PySPH's Python
+        stage methods, ``py_stage1(self, dest, t, dt)``, which run on the
+        array (its local particles) before the compiled stage of the same
+        name, at the time the stages have reached, as in PySPH."""
+        out: dict[str, list[tuple[str, Callable[..., Any]]]] = {}
+        for array in sorted(self.steppers):
+            stepper = self.steppers[array]
+            for attr in dir(stepper):
+                name = attr[3:]
+                if attr.startswith("py_") and (name == "initialize" or _STAGE.match(name)) \
+                        and callable(getattr(stepper, attr)):
+                    out.setdefault(name, []).append((array, getattr(stepper, attr)))
+        return out
+
     def _stage(self, name: str) -> None:
-        assert self.acceleration_eval is not None, "Integrator.setup was not called"
-        self.acceleration_eval.run_stage(name, self.t, self.dt)
+        ae = self.acceleration_eval
+        assert ae is not None, "Integrator.setup was not called"
+        hooks = self._python_stages.get(name)
+        if hooks:
+            ae._finish_refresh()  # (a refresh in flight completes first)
+            arrays = {pa.name: pa for pa in self.particles}
+            for array, hook in hooks:
+                hook(arrays[array], self._stage_time, self.dt)
+        ae.run_stage(name, self.t, self.dt)
 
     def initialize(self) -> None:
         """Run the steppers' ``initialize`` (store the start-of-step state)."""
@@ -206,6 +257,7 @@ class Integrator:
 
     def do_post_stage(self, stage_dt: float, stage: int) -> None:
         """Call the post-stage callbacks with the time reached by the stage."""
+        self._stage_time = self.t + stage_dt
         if self.post_stage_callbacks:
             self.flush_domain()  # callbacks may look at the copies
             run_callbacks(self.post_stage_callbacks, self.particles, self.t + stage_dt,
@@ -219,6 +271,7 @@ class Integrator:
     def step(self, t: float, dt: float) -> None:
         """Advance the particles from ``t`` to ``t + dt``."""
         self.t, self.dt = t, dt
+        self._stage_time = t
         self.one_timestep(t, dt)
 
     def one_timestep(self, t: float, dt: float) -> None:
@@ -377,3 +430,57 @@ class TVDRK3Integrator(Integrator):
         self.stage3()
         self.update_domain()
         self.do_post_stage(dt, 3)
+
+
+class LeapFrogIntegrator(PECIntegrator):
+    r"""Drift-kick-drift leap-frog for
+    :class:`~psph.sph.integrator_step.LeapFrogStep` (PySPH's): ``stage1``
+    drifts to the half step, one evaluation there at :math:`t + \Delta t/2`,
+    ``stage2`` kicks and drifts the second half.
+
+    The order of stages is that of :class:`PECIntegrator`, ``initialize``
+    included (for steppers that store the step's start, such as
+    :class:`~psph.sph.integrator_step.WCSPHBoundaryStep` beside a leap-frog
+    fluid; PySPH 1.0b2 does not call it), so any PEC stepper runs with it as
+    with :class:`PECIntegrator`. The first stage uses no accelerations: the
+    evaluation the solver makes before the first step is not needed.
+    """
+
+    needs_initial_acceleration = False
+
+
+class PEFRLIntegrator(Integrator):
+    r"""The position-extended Forest-Ruth-like integrator of Omelyan, Mryglod
+    & Folk (2002, Comput. Phys. Commun. 146, 188) for
+    :class:`~psph.sph.integrator_step.PEFRLStep` (PySPH's): five stages with
+    an evaluation between each two, four a step, fourth order and
+    symplectic for forces that depend on the positions alone.
+
+    The stages' drifts carry the positions to the times
+    :math:`t + c_k \Delta t`, :math:`c = (\xi, \xi + \chi, 1 - \xi - \chi,
+    1 - \xi, 1)`, at which the evaluations after them run and the
+    post-stage callbacks are told they are (the same times as PySPH's). With
+    the kicks' weights :math:`((1 - 2\lambda)/2, \lambda, \lambda,
+    (1 - 2\lambda)/2)` these are a quadrature rule exact for cubics in time.
+    """
+
+    evaluations_per_step = 4
+    needs_initial_acceleration = False
+
+    def stage4(self) -> None:
+        self._stage("stage4")
+
+    def stage5(self) -> None:
+        self._stage("stage5")
+
+    def one_timestep(self, t: float, dt: float) -> None:
+        times = (PEFRL_XI, PEFRL_XI + PEFRL_CHI, 1.0 - PEFRL_XI - PEFRL_CHI, 1.0 - PEFRL_XI)
+        self.initialize()
+        for stage, fraction in enumerate(times, start=1):
+            self._stage(f"stage{stage}")
+            self.update_domain()
+            self.do_post_stage(fraction * dt, stage)
+            self.compute_accelerations(t + fraction * dt)
+        self.stage5()
+        self.update_domain()
+        self.do_post_stage(dt, 5)
