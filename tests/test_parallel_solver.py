@@ -387,18 +387,23 @@ def _recorded(call, name, events):
     return recorded
 
 
-def _adami_run(base, overlap, events=None, steps=12):
+def _adami_run(base, overlap, events=None, steps=12, later=False):
     """The dam break with Adami walls on the ranks, its cut fixed by the cost
     model (--deterministic), the walls' refresh overlapped or not; with
     ``events``, the posts and waits of refreshes and the passes of the
-    evaluation in order. Returns each local particle's values by gid."""
+    evaluation in order; ``later``: the overlap turned on after set-up, in a
+    module compiled without it (without the split passes). Returns each
+    local particle's values by gid."""
     comm = get_communicator()
     app = dam_break_app()(fname="dam_break")
-    app.setup(["-q", "--no-plot", "-d", os.path.join(base, f"adami-{overlap}"), "--dx",
-               "0.04", "--max-steps", str(steps), "--disable-output", "--deterministic",
-               *(["--overlap-halo"] if overlap else [])])
+    app.setup(["-q", "--no-plot", "-d", os.path.join(base, f"adami-{overlap}-{later}"),
+               "--dx", "0.04", "--max-steps", str(steps), "--disable-output",
+               "--deterministic", *(["--overlap-halo"] if overlap and not later else [])])
     ae = app.solver.integrator.acceleration_eval
-    assert ae.overlap_refreshes is overlap
+    assert ae.overlap_refreshes is (overlap and not later)
+    assert ae.split_passes is (overlap and not later)
+    if later:
+        ae.overlap_refreshes = overlap
     if events is not None:
         names = [p.name for gp in ae.plan.groups for p in gp.passes]
         names += [f"{n}_{part}" for n in names for part in ("pairs", "rest")]
@@ -452,6 +457,33 @@ def test_the_walls_refresh_travels_while_the_fluids_pairs_run_bit_for_bit():
             if not np.array_equal(values, overlapped[name][prop]):
                 problems.append(f"{name}.{prop} differs from the refresh made where posted")
     assert_all_ranks(comm, problems, "overlapped refresh")
+
+
+@pytest.mark.mpi
+def test_an_overlap_turned_on_without_the_split_passes_completes_before_the_pass():
+    """A module compiled without --overlap-halo has no split passes (they
+    are compiled only for it); the overlap turned on later completes the
+    walls' refresh before the fluid's whole pass instead, bit for bit."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    events = []
+    app, late = _adami_run(base, True, events, later=True)
+    _, blocking = _adami_run(base, False)
+    plan = app.solver.integrator.acceleration_eval.plan
+    (posted_after, (split, _)), = plan.overlaps.items()
+    problems = []
+    if hasattr(app.solver.integrator.acceleration_eval.runner._runner, f"pass_{split}_pairs"):
+        problems.append("the module has the split passes")
+    want = [f"pass_{posted_after}", "ialltoallv_bytes", "wait_exchange", f"pass_{split}"]
+    found = [e for e in events if e in want]
+    evaluations = found.count(f"pass_{posted_after}")
+    if evaluations < 12 or found != want * evaluations:
+        problems.append(f"{evaluations} evaluations, calls {found[:12]}")
+    for name, props in blocking.items():
+        for prop, values in props.items():
+            if not np.array_equal(values, late[name][prop]):
+                problems.append(f"{name}.{prop} differs from the refresh made where posted")
+    assert_all_ranks(comm, problems, "overlap without the split passes")
 
 
 @pytest.mark.mpi
@@ -798,18 +830,21 @@ class AddsToNeighbours(Equation):
 
 
 @pytest.mark.mpi(min_size=2)
-def test_a_loop_that_writes_its_neighbours_is_an_error_on_several_ranks(tmp_path_factory):
+def test_a_loop_that_writes_its_neighbours_is_an_error_on_several_ranks(tmp_path_factory,
+                                                                       capsys):
     """On several ranks a loop's write to a neighbour lands on another
     rank's particle's copy and is lost: the run would differ from a serial
     one, so it stops at set-up, on every rank, naming the equation, the file
-    and the line (serially it is a warning)."""
+    and the line (serially it is a warning); said once, by rank 0 (the
+    ranks agree on the solver's set-up errors), every rank leaving with
+    status 1."""
     import contextlib
 
     sys.path.insert(0, os.path.join(ROOT, "tests"))
     from periodic_app import PeriodicShear
 
     from psph.codegen.plan import NeighbourWriteWarning
-    from psph.codegen.translator import CodeGenerationError
+    from psph.parallel.guard import CollectiveExit
 
     class Scattering(PeriodicShear):
         def create_equations(self):
@@ -821,9 +856,47 @@ def test_a_loop_that_writes_its_neighbours_is_an_error_on_several_ranks(tmp_path
     line = AddsToNeighbours.loop.__code__.co_firstlineno + 1
     with pytest.warns(NeighbourWriteWarning) if comm.rank == 0 else \
             contextlib.nullcontext():
-        with pytest.raises(CodeGenerationError) as err:
+        with pytest.raises(CollectiveExit) as err:
             Scattering(fname="scatter").run(["--nx", "12", "--max-steps", "2", "-q",
                                              "--disable-output", "-d", out])
-    assert str(err.value).startswith(
-        f"on {comm.size} MPI ranks: AddsToNeighbours.loop ({__file__}, line {line}): "
-        "writes s_arho[s_idx], a property of the neighbour"), str(err.value)
+    assert err.value.code == 1
+    said = capsys.readouterr().err
+    if comm.rank == 0:
+        assert (f"psph: the run could not start on all {comm.size} ranks: "
+                f"CodeGenerationError: on {comm.size} MPI ranks: AddsToNeighbours.loop "
+                f"({__file__}, line {line}): writes s_arho[s_idx], a property of the "
+                "neighbour") in said, said
+    else:
+        assert "CodeGenerationError" not in said, said
+
+
+@pytest.mark.mpi
+def test_dam_break_with_the_cut_error_rule_equals_serial():
+    """``--balance-cut-error`` reaches the balancer (its core probe on; off
+    without the option) and a run that balances with it, checks every 5
+    steps so that its checks and any rebalance fall inside the run, gives
+    the serial run's particles by gid."""
+    comm = get_communicator()
+    base = shared_dir(comm)
+    args = ["--max-steps", "40", "--pfreq", "40"]
+    on_root(comm, lambda: run_serial(DAM_BREAK, ["--no-plot", "-d",
+                                                 os.path.join(base, "serial"), *args]))
+    app = run_parallel(dam_break_app(), ["-d", os.path.join(base, "parallel"), *args,
+                                         "--balance-cut-error", "--balance-interval", "5"])
+    lb = app.solver.load_balancer
+    problems = []
+    if lb.core_probe is None or lb.last_probes is None or lb.last_probes.size != comm.size:
+        problems.append(f"the probe did not run: {lb.core_probe}, {lb.last_probes}")
+    plain = dam_break_app()(fname="dam_break")
+    plain.setup(["-q", "--no-plot", "-d", os.path.join(base, "plain"), "--max-steps", "1",
+                 "--disable-output"])
+    if plain.solver.load_balancer.core_probe is not None:
+        problems.append("the probe is on without the option")
+    assert_all_ranks(comm, problems, "the option")
+
+    def check():
+        last = [io.get_files(os.path.join(base, d), "dam_break")[-1]
+                for d in ("serial", "parallel")]
+        return compare_by_gid(*last)
+
+    on_root(comm, check)
